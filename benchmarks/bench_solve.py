@@ -1,0 +1,98 @@
+"""Full Newton solves of the benchmark problems at several mesh sizes, one subprocess each
+(so that peak memory is per case), and the per-iteration overhead at ~500 DOFs.
+
+    python benchmarks/bench_solve.py            # all sizes, writes benchmarks/results/solve.json
+    python benchmarks/bench_solve.py --one cube 10 tet4   # a single case, JSON on stdout
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+SIZES = {"cube": [10, 16, 24, 33], "beam": [4, 8, 12, 16]}
+
+
+def rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float) -> dict:
+    import numpy as np
+
+    from jaxmorph.solve import NewtonOptions, solve
+    from problems import PROBLEMS
+
+    make_mesh, make_problem = PROBLEMS[problem]
+    t0 = time.perf_counter()
+    mesh = make_mesh(n, cell_type)
+    p = make_problem(mesh)
+    setup = time.perf_counter() - t0
+    rss_before = rss_mib()
+    opts = NewtonOptions(rtol=rtol, linear_solver=solver)
+    # The first solve traces and compiles; the second, on the same shapes, is the solve alone.
+    t0 = time.perf_counter()
+    solve(p, opts=opts)
+    first_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    r = solve(p, opts=opts)
+    solve_s = time.perf_counter() - t0
+    compile_s = max(first_s - solve_s, 0.0)
+    x = mesh.points + r.u
+    out = dict(problem=problem, n=n, cell_type=cell_type, solver=solver, rtol=rtol, dofs=mesh.n_points * 3,
+               free_dofs=p.n_free, nnz=p.pattern.nnz, setup_s=setup, compile_s=compile_s, solve_s=solve_s,
+               newton_iterations=r.iterations,
+               continuation_steps=len(r.accepted), rejected_steps=len(r.steps) - len(r.accepted),
+               s_per_iteration=solve_s / max(r.iterations, 1), peak_rss_mib=rss_mib(),
+               rss_before_solve_mib=rss_before)
+    if problem == "cube":
+        out["max_nodal_error"] = float(np.abs(x - mesh.points * [2.0, 0.5, 1.0]).max())
+    else:
+        tip = np.isclose(mesh.points[:, 0], 10.0)
+        out["tip_displacement_mean"] = r.u[tip].mean(axis=0).tolist()
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--one", nargs=3, metavar=("PROBLEM", "N", "CELL"))
+    ap.add_argument("--solver", default="auto")
+    ap.add_argument("--rtol", type=float, default=1e-10)
+    ap.add_argument("--sizes", default=None, help="e.g. cube=10,16;beam=4,8")
+    ap.add_argument("--out", default=str(HERE / "results" / "solve.json"))
+    args = ap.parse_args()
+    if args.one:
+        prob, n, ct = args.one
+        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol)))
+        return
+    sizes = SIZES
+    if args.sizes:
+        sizes = {k: [int(v) for v in vs.split(",")] for k, vs in (s.split("=") for s in args.sizes.split(";"))}
+    from jaxmorph.io import atomic_write_json, environment
+
+    rows = []
+    for prob, ns in sizes.items():
+        for n in ns:
+            cmd = [sys.executable, __file__, "--one", prob, str(n), "tet4", "--solver", args.solver,
+                   "--rtol", str(args.rtol)]
+            res = subprocess.run(cmd, capture_output=True, text=True)
+            if res.returncode != 0:
+                row = dict(problem=prob, n=n, error=res.stderr[-2000:])
+            else:
+                row = json.loads(res.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            atomic_write_json(args.out, dict(rows=rows, environment=environment()))
+
+
+if __name__ == "__main__":
+    main()

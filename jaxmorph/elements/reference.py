@@ -1,0 +1,86 @@
+"""Lagrange shape functions on reference simplices, in VTK/meshio node order."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmorph.elements.quadrature import quadrature
+
+
+def _bary(xi):
+    return jnp.concatenate([jnp.array([1.0 - jnp.sum(xi)]), xi])
+
+
+def _p1(xi):
+    return _bary(xi)
+
+
+def _tri6(xi):
+    L = _bary(xi)
+    edges = [(0, 1), (1, 2), (2, 0)]
+    return jnp.concatenate([L * (2 * L - 1), jnp.stack([4 * L[i] * L[j] for i, j in edges])])
+
+
+def _tet10(xi):
+    L = _bary(xi)
+    edges = [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)]
+    return jnp.concatenate([L * (2 * L - 1), jnp.stack([4 * L[i] * L[j] for i, j in edges])])
+
+
+class Element(eqx.Module):
+    """A reference element: shape functions ``N(ξ)`` and a default quadrature degree.
+
+    ``shape_fn`` maps ξ (dim,) to N (n_nodes,); gradients come from ``jax.jacfwd`` of it.
+    """
+
+    name: str = eqx.field(static=True)
+    dim: int = eqx.field(static=True)
+    n_nodes: int = eqx.field(static=True)
+    order: int = eqx.field(static=True)
+    shape: str = eqx.field(static=True)
+    default_degree: int = eqx.field(static=True)
+    shape_fn: Callable = eqx.field(static=True)
+    #: reference coordinates of the nodes, shape (n_nodes, dim)
+    nodes: np.ndarray
+
+    def N(self, xi) -> np.ndarray:
+        """Shape functions at points ``xi`` (Q, dim) -> (Q, n_nodes)."""
+        return np.asarray(jax.vmap(self.shape_fn)(jnp.asarray(xi, dtype=jnp.float64)))
+
+    def dN(self, xi) -> np.ndarray:
+        """Reference gradients at points ``xi`` (Q, dim) -> (Q, n_nodes, dim)."""
+        return np.asarray(jax.vmap(jax.jacfwd(self.shape_fn))(jnp.asarray(xi, dtype=jnp.float64)))
+
+    def rule(self, degree: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        return quadrature(self.shape, self.default_degree if degree is None else degree)
+
+
+_TRI_NODES = np.array([[0, 0], [1, 0], [0, 1]], float)
+_TET_NODES = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+
+
+def _with_midpoints(v, edges):
+    return np.vstack([v] + [0.5 * (v[i] + v[j]) for i, j in edges])
+
+
+ELEMENTS: dict[str, Element] = {
+    # P1 elements have a constant gradient: one point integrates a per-cell growth exactly.
+    "tri3": Element("tri3", 2, 3, 1, "triangle", 1, _p1, _TRI_NODES),
+    "tri6": Element("tri6", 2, 6, 2, "triangle", 2, _tri6,
+                    _with_midpoints(_TRI_NODES, [(0, 1), (1, 2), (2, 0)])),
+    "tet4": Element("tet4", 3, 4, 1, "tetrahedron", 1, _p1, _TET_NODES),
+    "tet10": Element("tet10", 3, 10, 2, "tetrahedron", 2, _tet10,
+                     _with_midpoints(_TET_NODES, [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)])),
+}
+
+
+def get_element(cell_type: str) -> Element:
+    try:
+        return ELEMENTS[cell_type]
+    except KeyError:
+        raise ValueError(f"unknown element {cell_type!r}; known: {sorted(ELEMENTS)}") from None

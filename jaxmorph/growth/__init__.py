@@ -1,0 +1,6 @@
+"""Growth tensors G = Q diag(λ) Qᵀ from stretch ratios in local orthonormal frames."""
+
+from jaxmorph.growth.tensor import Growth, growth_tensor, stretches_by_region
+from jaxmorph.growth.frames import cartesian_frames, cylindrical_frames
+
+__all__ = ["Growth", "growth_tensor", "stretches_by_region", "cartesian_frames", "cylindrical_frames"]

@@ -1,0 +1,62 @@
+"""VTU / XDMF output through meshio, written atomically."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import meshio
+import numpy as np
+
+from jaxmorph.io.fields import solution_fields
+
+MESHIO_TYPES = {"tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10": "tetra10"}
+
+
+def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
+                   point_data: dict | None = None, metadata: dict | None = None) -> Path:
+    """Write the reference mesh with ``displacement`` (3 components, ParaView's warp-by-vector),
+    region ids and, given ``problem``, stress, first principal stress, J and det G.
+
+    ``path`` ends in .vtu or .xdmf. Units (``mesh.units``, stress in the moduli's unit) are stored
+    as field data names ``units:length``.
+    """
+    path = Path(path)
+    u = np.asarray(u, dtype=np.float64).reshape(mesh.n_points, mesh.dim)
+    disp = np.zeros((mesh.n_points, 3))
+    disp[:, : mesh.dim] = u
+    pts = np.zeros((mesh.n_points, 3))
+    pts[:, : mesh.dim] = mesh.points
+    pdata = {"displacement": disp}
+    pdata.update(point_data or {})
+    cdata = {"region_id": mesh.region_ids()}
+    for name, cells in mesh.regions.items():
+        flag = np.zeros(mesh.n_cells, dtype=np.int64)
+        flag[np.asarray(cells)] = 1
+        cdata[f"region:{name}"] = flag
+    if problem is not None:
+        f = solution_fields(problem, u)
+        cdata.update(cauchy_stress=f["cauchy_stress"], first_principal_stress=f["first_principal_stress"],
+                     J=f["J"], det_G=f["det_G"])
+    cdata.update(cell_data or {})
+    m = meshio.Mesh(pts, [(MESHIO_TYPES[mesh.cell_type], mesh.cells)], point_data=pdata,
+                    cell_data={k: [np.asarray(v)] for k, v in cdata.items()},
+                    field_data={f"units:length:{mesh.units}": np.array([0, 0])})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    suffix = "".join(path.suffixes[-1:])
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
+    os.close(fd)
+    try:
+        if suffix == ".xdmf":
+            # XDMF keeps heavy data in a sibling .h5 named after the file: write under the final name
+            m.write(path)
+            os.unlink(tmp)
+        else:
+            m.write(tmp, file_format="vtu")
+            os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

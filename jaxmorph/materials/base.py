@@ -1,0 +1,87 @@
+"""The material interface: a strain energy W(A) per unit grown volume."""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxmorph.errors import ParameterError
+
+
+def is_concrete(x) -> bool:
+    """True for values we can inspect now (not tracers inside jit/grad/vmap)."""
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_positive(name: str, value) -> None:
+    """Raise ParameterError if a concrete ``value`` has an entry that is NaN, inf or ≤ 0."""
+    if not is_concrete(value):
+        return
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ParameterError(f"{name} must be finite, got {v.ravel()[~np.isfinite(v.ravel())][:3]}")
+    if not np.all(v > 0):
+        raise ParameterError(f"{name} must be > 0, got min {v.min():g}")
+
+
+def check_poisson(nu, compressible: bool = True) -> None:
+    v = np.asarray(nu, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ParameterError("Poisson's ratio ν must be finite")
+    if np.any(v <= -1.0) or (compressible and np.any(v >= 0.5)):
+        raise ParameterError(
+            f"Poisson's ratio ν = {v.max() if np.any(v >= 0.5) else v.min():g} is outside (-1, 0.5): "
+            "ν ≥ 0.5 is incompressible and has no finite bulk modulus for a compressible law; "
+            "use NearlyIncompressibleNeoHookean with a bulk modulus, or ν < 0.5")
+
+
+def lame_from_E_nu(E, nu):
+    """(μ, Λ) from Young's modulus E and Poisson's ratio ν (3D / plane strain)."""
+    check_positive("Young's modulus E", E)
+    check_poisson(nu)
+    E = jnp.asarray(E, dtype=jnp.float64)
+    nu = jnp.asarray(nu, dtype=jnp.float64)
+    return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+
+
+def safe_log_det(A):
+    """(J, ln J) with ln J finite (0) where J ≤ 0 so that where-masked gradients stay NaN-free."""
+    J = jnp.linalg.det(A)
+    ok = J > 0
+    return J, ok, jnp.log(jnp.where(ok, J, 1.0))
+
+
+class Material(eqx.Module):
+    """A hyperelastic law. Subclasses implement :meth:`energy`.
+
+    Parameter fields are scalars or per-element arrays (the solver broadcasts them to (E,)).
+    Energies are in the unit of the moduli (e.g. Pa = J/m³) per unit grown volume.
+    """
+
+    @abc.abstractmethod
+    def energy(self, A: Float[Array, "3 3"]) -> Float[Array, ""]:
+        """Strain energy per unit grown volume of the elastic deformation ``A`` (3×3)."""
+
+    def reference_energy(self, F: Float[Array, "3 3"], Ginv: Float[Array, "3 3"],
+                         detG: Float[Array, ""]) -> Float[Array, ""]:
+        """Energy per unit *reference* volume, ``det(G) · W(F G⁻¹)`` (the morphoelastic energy)."""
+        return detG * self.energy(F @ Ginv)
+
+    def pk1_elastic(self, A):
+        """∂W/∂A (3×3), the first Piola stress of the elastic part."""
+        return jax.grad(self.energy)(A)
+
+    def cauchy(self, F, Ginv, detG):
+        """Cauchy stress σ = (1/J_A) (∂W/∂A) Aᵀ of the current state (3×3)."""
+        A = F @ Ginv
+        return self.pk1_elastic(A) @ A.T / jnp.linalg.det(A)
+
+    @property
+    def shear_modulus(self):
+        """A representative stiffness (for scaling tolerances)."""
+        raise NotImplementedError

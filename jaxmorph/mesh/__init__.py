@@ -1,0 +1,39 @@
+"""Meshes: the Mesh pytree, structured generators, quality checks and I/O."""
+
+from jaxmorph.mesh.mesh import CELL_TYPES, Mesh
+from jaxmorph.mesh.generators import (
+    annulus,
+    box,
+    concentric_disk_map,
+    cylinder,
+    quarter_cylinder,
+    rectangle,
+    to_quadratic,
+    tube,
+    unit_square,
+)
+from jaxmorph.mesh.quality import cell_quality, check_mesh, orient_cells
+from jaxmorph.mesh.io import read_mesh, write_mesh
+from jaxmorph.mesh.topology import boundary_facets, facet_counts, unique_edges
+
+__all__ = [
+    "CELL_TYPES",
+    "Mesh",
+    "annulus",
+    "box",
+    "boundary_facets",
+    "cell_quality",
+    "check_mesh",
+    "concentric_disk_map",
+    "cylinder",
+    "facet_counts",
+    "orient_cells",
+    "quarter_cylinder",
+    "read_mesh",
+    "rectangle",
+    "to_quadratic",
+    "tube",
+    "unique_edges",
+    "unit_square",
+    "write_mesh",
+]

@@ -1,0 +1,159 @@
+"""Mesh validation: catch the input errors that would otherwise surface as a singular or NaN solve."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxmorph.elements.geometry import element_geometry, jacobians
+from jaxmorph.elements.reference import get_element
+from jaxmorph.errors import MeshError
+from jaxmorph.mesh.mesh import Mesh
+from jaxmorph.mesh.topology import n_vertices, p1_signed_volumes
+
+__all__ = ["check_mesh", "cell_quality", "orient_cells"]
+
+_SHOW = 8  # how many offending indices a message lists
+
+
+def _list(ix) -> str:
+    ix = [int(i) for i in np.asarray(ix).ravel()]
+    s = ", ".join(str(i) for i in ix[:_SHOW])
+    return s + (f", … ({len(ix)} in all)" if len(ix) > _SHOW else "")
+
+
+def cell_quality(mesh: Mesh) -> np.ndarray:
+    """Mean-ratio shape quality of the straight simplex on each cell's vertices, (E,) in [0, 1].
+
+    1 for an equilateral triangle / regular tetrahedron, → 0 for a flat cell:
+    tri: 4√3 A / Σ l²; tet: 12 (3 V)^(2/3) / Σ l² (l: the 3 or 6 edge lengths).
+    """
+    X = np.asarray(mesh.points)[np.asarray(mesh.cells)[:, : mesh.dim + 1]]
+    vol = np.abs(p1_signed_volumes(mesh.points, mesh.cells))
+    k = X.shape[1]
+    i, j = np.triu_indices(k, 1)
+    l2 = np.sum((X[:, i] - X[:, j]) ** 2, axis=(1, 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if mesh.dim == 2:
+            q = 4.0 * np.sqrt(3.0) * vol / l2
+        else:
+            q = 12.0 * np.cbrt(3.0 * vol) ** 2 / l2
+    return np.where(l2 > 0, q, 0.0)
+
+
+#: local node permutation that swaps vertices 1 and 2 (and the midpoints with them)
+_SWAP12 = {"tri3": [0, 2, 1], "tri6": [0, 2, 1, 5, 4, 3], "tet4": [0, 2, 1, 3],
+           "tet10": [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]}
+
+
+def orient_cells(mesh: Mesh) -> Mesh:
+    """The same mesh with every negatively oriented cell's vertices 1 and 2 swapped.
+
+    Orientation is judged by the straight simplex through the vertices (the usual problem with
+    meshes from other tools, e.g. a gmsh surface drawn clockwise). Facet sets are unchanged.
+    """
+    cells = np.asarray(mesh.cells).copy()
+    neg = p1_signed_volumes(mesh.points, cells) < 0
+    cells[neg] = cells[neg][:, _SWAP12[mesh.cell_type]]
+    return Mesh(mesh.points, cells, mesh.cell_type, mesh.regions, mesh.facets, mesh.units)
+
+
+def check_mesh(mesh: Mesh) -> dict:
+    """Validate ``mesh``; raise MeshError naming the first offending point, cell or set.
+
+    Checks, in order: finite coordinates; cell node indices in range; no cell repeating a node;
+    every point referenced by a cell; region cell indices and facet-set node indices in range;
+    positive Jacobian at the quadrature points (``element_geometry``) and, for all cells, at the
+    vertices (the straight simplex through the vertices must have positive volume, and for
+    tri6/tet10 the quadratic Jacobian at each vertex must be positive too).
+
+    Returns:
+        summary dict: ``n_points``, ``n_cells``, ``cell_type``, ``volume`` (total, area in 2D),
+        ``min_cell_volume``, ``max_cell_volume``, ``min_quality`` (mean ratio, see
+        ``cell_quality``), ``regions`` (name -> cell count), ``facets`` (name -> facet count).
+    """
+    pts = np.asarray(mesh.points)
+    cells = np.asarray(mesh.cells)
+    N, E = pts.shape[0], cells.shape[0]
+    if E == 0:
+        raise MeshError("mesh has no cells")
+
+    bad = np.nonzero(~np.all(np.isfinite(pts), axis=1))[0]
+    if bad.size:
+        raise MeshError(f"point {int(bad[0])} has a non-finite coordinate {pts[bad[0]].tolist()} "
+                        f"(non-finite points: {_list(bad)})")
+
+    if not np.issubdtype(cells.dtype, np.integer):
+        raise MeshError(f"cells must be integer node indices, got dtype {cells.dtype}")
+    oob = np.nonzero(np.any((cells < 0) | (cells >= N), axis=1))[0]
+    if oob.size:
+        e = int(oob[0])
+        raise MeshError(f"cell {e} has node indices {cells[e].tolist()} outside [0, {N}) "
+                        f"(bad cells: {_list(oob)})")
+
+    s = np.sort(cells, axis=1)
+    rep = np.nonzero(np.any(s[:, 1:] == s[:, :-1], axis=1))[0]
+    if rep.size:
+        e = int(rep[0])
+        raise MeshError(f"cell {e} repeats a node: {cells[e].tolist()} (bad cells: {_list(rep)})")
+
+    used = np.zeros(N, dtype=bool)
+    used[cells.ravel()] = True
+    unref = np.nonzero(~used)[0]
+    if unref.size:
+        raise MeshError(f"unreferenced point(s) {_list(unref)} — they would make the stiffness "
+                        f"singular; remove them or use them in a cell")
+
+    for name, ix in mesh.regions.items():
+        ix = np.asarray(ix)
+        if ix.size and (not np.issubdtype(ix.dtype, np.integer) or ix.min() < 0 or ix.max() >= E):
+            raise MeshError(f"region {name!r} has cell indices outside [0, {E})")
+    kf = {"line2": 2, "line3": 3, "tri3": 3, "tri6": 6}[mesh.facet_type]
+    for name, fac in mesh.facets.items():
+        fac = np.asarray(fac)
+        if fac.ndim != 2 or (fac.size and fac.shape[1] != kf):
+            raise MeshError(f"facet set {name!r} must have shape (F, {kf}) for {mesh.facet_type} "
+                            f"facets, got {fac.shape}")
+        if fac.size:
+            badf = np.nonzero(np.any((fac < 0) | (fac >= N), axis=1))[0]
+            if badf.size:
+                f = int(badf[0])
+                raise MeshError(f"facet {f} of set {name!r} has node indices {fac[f].tolist()} "
+                                f"outside [0, {N})")
+
+    # straight-simplex volume at the vertices (catches inverted / flat cells for every type)
+    scale = float(np.max(np.ptp(pts, axis=0))) ** mesh.dim
+    vol = p1_signed_volumes(pts, cells)
+    tol = 1e-14 * scale
+    badv = np.nonzero(~(vol > tol))[0]
+    if badv.size:
+        e = int(badv[0])
+        kind = "inverted" if vol[e] < 0 else "degenerate (zero volume)"
+        raise MeshError(f"cell {e} is {kind}: signed vertex volume {vol[e]:.3e} "
+                        f"(nodes {cells[e].tolist()}); bad cells: {_list(badv)}")
+
+    geo = element_geometry(mesh)  # raises on non-positive det at quadrature points
+
+    if mesh.cell_type in ("tri6", "tet10"):
+        el = get_element(mesh.cell_type)
+        xi = el.nodes[: n_vertices(mesh.cell_type)]
+        det = np.linalg.det(jacobians(mesh, xi))  # (E, n_vertices)
+        bad = np.nonzero(~(det > 1e-12 * scale))
+        if bad[0].size:
+            e, v = int(bad[0][0]), int(bad[1][0])
+            raise MeshError(f"cell {e} is inverted at its vertex {v}: det(dX/dxi) = {det[e, v]:.3e} "
+                            f"(midpoint nodes too far off the straight edges; nodes "
+                            f"{cells[e].tolist()}); bad cells: {_list(np.unique(bad[0]))}")
+
+    cv = geo.wdet.sum(axis=1)
+    q = cell_quality(mesh)
+    return {
+        "n_points": N,
+        "n_cells": E,
+        "cell_type": mesh.cell_type,
+        "volume": float(cv.sum()),
+        "min_cell_volume": float(cv.min()),
+        "max_cell_volume": float(cv.max()),
+        "min_quality": float(q.min()),
+        "regions": {k: int(np.asarray(v).size) for k, v in mesh.regions.items()},
+        "facets": {k: int(np.asarray(v).shape[0]) for k, v in mesh.facets.items()},
+    }

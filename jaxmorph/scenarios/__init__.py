@@ -1,0 +1,1 @@
+"""The thesis's experiments as plain functions returning problems and records."""

@@ -1,0 +1,150 @@
+"""Linear solvers for the Newton step ``K d = -r`` on a fixed sparsity pattern.
+
+Two families behind one interface:
+
+* host direct solvers (:class:`HostBackend`): scipy/MKL/SuiteSparse factorisations called from
+  JIT-compiled code through ``jax.pure_callback``. The pattern never changes during a solve, so a
+  backend may keep its symbolic analysis across factorisations; the last numeric factorisation is
+  kept too, keyed by the matrix values, so that an adjoint solve with the converged Hessian
+  reuses it for free.
+* JAX-native Krylov solvers (vmappable, GPU-friendly), see :mod:`jaxmorph.solve.krylov`.
+"""
+
+from __future__ import annotations
+
+import abc
+import hashlib
+import threading
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+class SparsePattern:
+    """A fixed CSR pattern of a symmetric ``n × n`` matrix (both triangles stored).
+
+    Hashes by content, so two problems on the same mesh and constraints share compiled code.
+    """
+
+    def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray):
+        self.n = int(n)
+        self.indptr = np.asarray(indptr, dtype=np.int64)
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.nnz = int(self.indices.size)
+        h = hashlib.sha1()
+        h.update(np.int64(self.n).tobytes())
+        h.update(self.indptr.tobytes())
+        h.update(self.indices.tobytes())
+        self._digest = h.hexdigest()
+        rows = np.repeat(np.arange(self.n), np.diff(self.indptr))
+        #: positions of the upper triangle (col >= row) within the CSR data, in CSR order
+        self.upper = np.nonzero(self.indices >= rows)[0]
+        self.rows = rows
+        #: position of each diagonal entry within the CSR data
+        self.diag = np.nonzero(self.indices == rows)[0]
+        if self.diag.size != self.n:
+            raise ValueError("pattern lacks diagonal entries")
+
+    def __hash__(self) -> int:
+        return hash(self._digest)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, SparsePattern) and other._digest == self._digest
+
+    def csr(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((np.asarray(data, dtype=np.float64), self.indices, self.indptr),
+                             shape=(self.n, self.n))
+
+    def upper_csr(self, data: np.ndarray) -> sp.csr_matrix:
+        """The upper triangle as CSR (what symmetric factorisations such as Pardiso take)."""
+        up = self.upper
+        counts = np.bincount(self.rows[up], minlength=self.n)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        return sp.csr_matrix((np.asarray(data)[up], self.indices[up], indptr), shape=(self.n, self.n))
+
+
+class HostBackend(abc.ABC):
+    """A direct solver for matrices with one fixed pattern.
+
+    Subclasses implement :meth:`_factorize` and :meth:`_solve`; this class keeps the last
+    factorisation and refactorises only when the values change.
+    """
+
+    name: str = "abstract"
+
+    def __init__(self, pattern: SparsePattern):
+        self.pattern = pattern
+        self._key = None
+        self._lock = threading.Lock()
+
+    @abc.abstractmethod
+    def _factorize(self, data: np.ndarray) -> None: ...
+
+    @abc.abstractmethod
+    def _solve(self, b: np.ndarray) -> np.ndarray: ...
+
+    def factorize(self, data: np.ndarray) -> None:
+        data = np.ascontiguousarray(data, dtype=np.float64)
+        key = hashlib.sha1(data.tobytes()).digest()
+        if key != self._key:
+            self._key = None
+            self._factorize(data)
+            self._key = key
+
+    def solve(self, data: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m)."""
+        with self._lock:
+            self.factorize(data)
+            return np.asarray(self._solve(np.asarray(b, dtype=np.float64)), dtype=np.float64)
+
+
+class SuperLUBackend(HostBackend):
+    """scipy's SuperLU with a minimum-degree ordering on A + Aᵀ (right for symmetric FE matrices)."""
+
+    name = "superlu"
+
+    def _factorize(self, data):
+        A = self.pattern.csr(data).tocsc()
+        self._lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True})
+
+    def _solve(self, b):
+        return self._lu.solve(b)
+
+
+BACKENDS: dict[str, type[HostBackend]] = {"superlu": SuperLUBackend}
+
+
+def register_backend(cls: type[HostBackend]) -> type[HostBackend]:
+    BACKENDS[cls.name] = cls
+    return cls
+
+
+def default_backend_name() -> str:
+    """The fastest correct backend installed here (measurements: benchmarks/bench_linear.py).
+
+    ``JAXMORPH_LINEAR_SOLVER`` in the environment overrides the choice.
+    """
+    import os
+
+    from jaxmorph.solve.backends import PREFERENCE
+
+    env = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
+    if env and env != "auto":
+        return env
+    return next((name for name in PREFERENCE if name in BACKENDS), "superlu")
+
+
+def make_backend(name: str | None, pattern: SparsePattern) -> HostBackend:
+    name = default_backend_name() if name in (None, "auto") else name
+    try:
+        cls = BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"unknown linear solver {name!r}; available here: {sorted(BACKENDS)}") from None
+    return cls(pattern)
+
+
+# registers the optional backends (pardiso, mumps, cholmod, klu) that import here; at the bottom
+# because backends.py imports this module
+import jaxmorph.solve.backends  # noqa: E402,F401

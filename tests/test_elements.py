@@ -1,0 +1,49 @@
+"""Reference elements and quadrature: interpolation, partition of unity, exactness."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+import jaxmorph  # noqa: F401  (float64)
+from jaxmorph.elements import ELEMENTS, quadrature
+
+
+@pytest.mark.parametrize("name", sorted(ELEMENTS))
+def test_kronecker_and_partition_of_unity(name):
+    el = ELEMENTS[name]
+    N = el.N(el.nodes)
+    np.testing.assert_allclose(N, np.eye(el.n_nodes), atol=1e-14)
+    xi = np.random.default_rng(0).dirichlet(np.ones(el.dim + 1), size=7)[:, 1:]
+    np.testing.assert_allclose(el.N(xi).sum(axis=1), 1.0, atol=1e-14)
+    np.testing.assert_allclose(el.dN(xi).sum(axis=1), 0.0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", sorted(ELEMENTS))
+def test_reproduces_polynomials_of_its_order(name):
+    el = ELEMENTS[name]
+    rng = np.random.default_rng(1)
+    xi = rng.dirichlet(np.ones(el.dim + 1), size=5)[:, 1:]
+    c = rng.normal(size=el.dim)
+    f = lambda x: (x @ c) ** el.order + 0.3
+    np.testing.assert_allclose(el.N(xi) @ f(el.nodes), f(xi), atol=1e-13)
+    grad = el.order * (xi @ c)[:, None] ** (el.order - 1) * c
+    np.testing.assert_allclose(np.einsum("qa,qad->qd", np.broadcast_to(f(el.nodes), (5, el.n_nodes)), el.dN(xi)),
+                               grad, atol=1e-12)
+
+
+def _simplex_monomial(alpha):
+    """∫ over the unit simplex of Π x_i^a_i = Π a_i! / (d + Σ a_i)!"""
+    return math.prod(math.factorial(a) for a in alpha) / math.factorial(len(alpha) + sum(alpha))
+
+
+@pytest.mark.parametrize("shape,dim,degree", [("triangle", 2, 1), ("triangle", 2, 2), ("triangle", 2, 4),
+                                              ("tetrahedron", 3, 1), ("tetrahedron", 3, 2), ("tetrahedron", 3, 4)])
+def test_quadrature_exact_to_its_degree(shape, dim, degree):
+    p, w = quadrature(shape, degree)
+    for alpha in itertools.product(range(degree + 1), repeat=dim):
+        if sum(alpha) > degree:
+            continue
+        val = np.sum(w * np.prod(p ** np.array(alpha), axis=1))
+        assert abs(val - _simplex_monomial(alpha)) < 1e-12, (alpha, val)
