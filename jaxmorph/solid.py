@@ -21,9 +21,10 @@ from jaxmorph.elements import element_geometry
 from jaxmorph.errors import ParameterError
 from jaxmorph.growth import Growth, cartesian_frames
 from jaxmorph.materials import Material
-from jaxmorph.mesh import Mesh
+from jaxmorph.mesh import Mesh, check_mesh
 from jaxmorph.solve.assembly import reduced_pattern
 from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve.problem import EnergyProblem
 
 
 def _lift(Hd: Float[Array, "Q d d"]) -> Float[Array, "Q 3 3"]:
@@ -43,7 +44,7 @@ def _broadcast_material(material: Material, n_cells: int) -> Material:
     return jax.tree.map(lambda p: jnp.broadcast_to(jnp.asarray(p, dtype=jnp.float64), (n_cells,)), material)
 
 
-class SolidProblem(eqx.Module):
+class SolidProblem(EnergyProblem):
     """A growth problem on a solid mesh, ready for the Newton solver.
 
     Build with :func:`solid_problem`. Replace parameters with ``eqx.tree_at`` or
@@ -102,9 +103,6 @@ class SolidProblem(eqx.Module):
     def energy(self, u_free: Float[Array, " nf"], t=1.0) -> Float[Array, ""]:
         """Total stored energy (modulus × volume units); +inf if any element is inverted."""
         return jnp.sum(self.element_energies(self.full_displacement(u_free, t), t))
-
-    def residual(self, u_free, t=1.0):
-        return jax.grad(self.energy)(u_free, t)
 
     def element_hessians(self, u_free, t=1.0, batch_size: int = 8192) -> Float[Array, "E kd kd"]:
         """∂²Π_e/∂u_e² per element, (E, k·dim, k·dim), node-major DOFs.
@@ -169,6 +167,7 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
         frames: growth frames, (3, 3), (E, 3, 3) or (E, Q, 3, 3); default the global axes.
         quad_degree: quadrature degree (default: the element's).
     """
+    check_mesh(mesh)  # NaN points, bad indices, unreferenced points, inverted/degenerate cells
     geo = element_geometry(mesh, quad_degree)
     E, Q = geo.wdet.shape
     cons: Constraints = build_constraints(mesh, bcs)
