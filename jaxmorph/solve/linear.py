@@ -77,6 +77,8 @@ class HostBackend(abc.ABC):
         self.pattern = pattern
         self._key = None
         self._lock = threading.Lock()
+        self.factorizations = 0  # counters, for tests and benchmarks
+        self.refinements = 0
 
     @abc.abstractmethod
     def _factorize(self, data: np.ndarray) -> None: ...
@@ -91,12 +93,50 @@ class HostBackend(abc.ABC):
             self._key = None
             self._factorize(data)
             self._key = key
+            self.factorizations += 1
 
-    def solve(self, data: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m)."""
+    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False) -> np.ndarray:
+        """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m).
+
+        With ``reuse``, a factorisation of *other* values is kept and used as a preconditioner
+        for iterative refinement on ``K(data)`` (the adjoint/tangent solve at the converged state
+        reuses the factors of Newton's last iterate, whose tangent differs from the converged one
+        by the last, tiny step); only if refinement stalls is ``K(data)`` factorised.
+        """
+        b = np.asarray(b, dtype=np.float64)
+        data = np.ascontiguousarray(data, dtype=np.float64)
         with self._lock:
-            self.factorize(data)
-            return np.asarray(self._solve(np.asarray(b, dtype=np.float64)), dtype=np.float64)
+            if reuse and self._key is not None:
+                x = self._refine(data, b)
+                if x is not None:
+                    return x
+            try:
+                self.factorize(data)
+            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError):
+                # a singular tangent: NaN lets the caller report it (Newton stops with NOT_FINITE)
+                return np.full(b.shape, np.nan)
+            return np.asarray(self._solve(b), dtype=np.float64)
+
+    def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13):
+        key = hashlib.sha1(data.tobytes()).digest()
+        x = np.asarray(self._solve(b), dtype=np.float64)
+        if key == self._key:
+            return x
+        A = self.pattern.csr(data)
+        bn = np.linalg.norm(b) or 1.0
+        r = b - A @ x
+        rn = np.linalg.norm(r)
+        for _ in range(max_iter):
+            if rn <= rtol * bn:
+                self.refinements += 1
+                return x
+            x = x + self._solve(r)
+            r = b - A @ x
+            rn_new = np.linalg.norm(r)
+            if not rn_new < 0.5 * rn:  # stalled: the kept factors are too far from K(data)
+                return None
+            rn = rn_new
+        return None
 
 
 class SuperLUBackend(HostBackend):

@@ -25,7 +25,8 @@ from jaxmorph.solve.linear import make_backend
 CONVERGED, MAX_ITER, LINE_SEARCH_FAILED, NOT_FINITE = 0, 1, 2, 3
 STATUS_TEXT = {CONVERGED: "converged", MAX_ITER: "maximum Newton iterations reached",
                LINE_SEARCH_FAILED: "line search found no energy decrease",
-               NOT_FINITE: "non-finite energy or residual"}
+               NOT_FINITE: "non-finite energy, residual or Newton direction (singular tangent: "
+                           "is a rigid-body motion left unconstrained?)"}
 
 
 class NewtonOptions(eqx.Module):
@@ -100,8 +101,10 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions()):
         slope = jnp.dot(g, d)
         # An indefinite tangent can give an ascent direction: fall back to steepest descent
         # scaled to the Newton step's length.
-        bad = ~(slope < 0) | ~jnp.all(jnp.isfinite(d))
-        dsd = -g * (jnp.linalg.norm(jnp.where(jnp.isfinite(d), d, 0.0)) / jnp.maximum(jnp.linalg.norm(g), 1e-300))
+        d_finite = jnp.all(jnp.isfinite(d))
+        d = jnp.where(d_finite, d, 0.0)
+        bad = ~(slope < 0)
+        dsd = -g * (jnp.linalg.norm(d) / jnp.maximum(jnp.linalg.norm(g), 1e-300))
         d = jnp.where(bad, dsd, d)
         slope = jnp.where(bad, jnp.dot(g, d), slope)
         gnorm = jnp.linalg.norm(g)
@@ -128,8 +131,8 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions()):
         gn = jnp.where(ok, ls["g"], g)
         rn = jnp.linalg.norm(gn)
         k1 = k + 1
-        status = jnp.where(~ok, LINE_SEARCH_FAILED,
-                           jnp.where(rn <= tol, CONVERGED, jnp.where(k1 >= n, MAX_ITER, -1)))
+        status = jnp.where(~d_finite, NOT_FINITE, jnp.where(~ok, LINE_SEARCH_FAILED,
+                           jnp.where(rn <= tol, CONVERGED, jnp.where(k1 >= n, MAX_ITER, -1))))
         return dict(u=un, E=En, g=gn, k=k1, status=status,
                     hist=s["hist"].at[k1].set(jnp.where(ok, rn, jnp.nan)),
                     steps=s["steps"].at[k].set(jnp.where(ok, ls["a"], 0.0)))
