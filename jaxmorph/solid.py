@@ -116,10 +116,13 @@ class SolidProblem(EnergyProblem):
         ue = self.full_displacement(u_free, t)[self.cells]
         k, d = ue.shape[1], ue.shape[2]
 
+        def psi(Fd, Gi, dG, mat):  # energy density as a function of the in-plane block of F
+            return mat.reference_energy(jnp.eye(3) + _lift(Fd - jnp.eye(d)), Gi, dG)
+
         def one(args):
             u, dN, w, mat, Gi, dG = args
-            F = deformation_gradient(u, dN)
-            C = jax.vmap(jax.hessian(mat.reference_energy))(F, Gi, dG)[:, :d, :d, :d, :d]  # (Q,i,K,j,L)
+            Fd = jnp.eye(d) + jnp.einsum("ai,qaj->qij", u, dN)
+            C = jax.vmap(jax.hessian(psi), in_axes=(0, 0, 0, None))(Fd, Gi, dG, mat)  # (Q,i,K,j,L)
             Ke = jnp.einsum("q,qaK,qiKjL,qbL->aibj", w, dN, C, dN)
             return Ke.reshape(k * d, k * d)
 
@@ -140,7 +143,8 @@ class SolidProblem(EnergyProblem):
 
     def hessian_values(self, u_free, t=1.0) -> Float[Array, " nnz"]:
         """Values of the reduced tangent stiffness in ``pattern``'s CSR order."""
-        Ke = self.element_hessians(u_free, t)
+        # the barrier keeps XLA from fusing the scatter into the element loop (4x slower on CPU)
+        Ke = jax.lax.optimization_barrier(self.element_hessians(u_free, t))
         data = jnp.zeros(self.pattern.nnz + 1, Ke.dtype).at[self.scatter.ravel()].add(Ke.ravel())
         return data[:-1]
 
