@@ -1,0 +1,180 @@
+"""Fitting stretch ratios to targets by gradients through the equilibrium.
+
+Optimisers: ``adam`` and ``lbfgs`` (optax, each step one jitted function; L-BFGS with optax's
+zoom line search), and ``gauss-newton`` (Levenberg–Marquardt on the weighted residuals, with the
+Jacobian from forward-mode implicit derivatives — for a handful of parameters the cheapest).
+Multi-start runs every initial guess and keeps the best. The report includes the Gauss–Newton
+view of identifiability: the singular values of the weighted residual Jacobian at the optimum
+and the parameter directions (in log λ) they belong to; a near-zero singular value marks a
+combination of parameters the data do not determine.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from inverse.params import COMPONENTS, StretchParams
+
+
+class SolveCounter:
+    """Counts forward equilibrium evaluations (also those inside jitted line searches)."""
+
+    def __init__(self):
+        self.n = 0
+
+    def tick(self, *_):
+        self.n += 1
+
+
+def theta_from_z(params: StretchParams, model, z, group: str = "left"):
+    lam = params.stretches(z)[group]
+    return jnp.stack([lam[COMPONENTS.index(c)] for c in model.param_names])
+
+
+def make_residual(model, params: StretchParams, residual_of_metrics: Callable, counter: SolveCounter | None = None,
+                  group: str = "left") -> Callable:
+    """``z -> weighted residual vector``; NaN if the forward solve fails (the optimiser then
+    backtracks / the fit reports it)."""
+    def r(z):
+        if counter is not None:
+            jax.debug.callback(counter.tick)
+        m = model.metrics(theta_from_z(params, model, z, group))
+        res = residual_of_metrics(m)
+        return jnp.where(m["ok"], res, jnp.nan)
+
+    return r
+
+
+def _identifiability(J: np.ndarray, names: Sequence[str]) -> dict:
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    smax = s.max() if s.size else 0.0
+    out = dict(singular_values=s.tolist(), directions=[dict(zip(names, v.tolist())) for v in Vt],
+               relative=(s / smax).tolist() if smax > 0 else [])
+    undetermined = [dict(zip(names, Vt[i].tolist())) for i in range(len(s)) if s[i] <= 1e-6 * smax]
+    # directions not reached by J at all (more parameters than data)
+    if J.shape[1] > J.shape[0]:
+        _, _, Vfull = np.linalg.svd(J, full_matrices=True)
+        undetermined += [dict(zip(names, v.tolist())) for v in Vfull[J.shape[0]:]]
+    out["undetermined_directions"] = undetermined
+    JtJ = J.T @ J
+    try:
+        cov = np.linalg.inv(JtJ) if np.linalg.cond(JtJ) < 1e12 else None
+    except np.linalg.LinAlgError:
+        cov = None
+    out["covariance_log_lambda"] = None if cov is None else cov.tolist()
+    out["std_log_lambda"] = None if cov is None else np.sqrt(np.diag(cov)).tolist()
+    return out
+
+
+def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3):
+    jac = jax.jit(jax.jacfwd(r))
+    rf = jax.jit(r)
+    z = jnp.asarray(z0)
+    res = rf(z)
+    loss = 0.5 * float(res @ res)
+    history.append(loss)
+    mu = mu0
+    for _ in range(max_steps):
+        if loss <= tol:
+            break
+        J = np.asarray(jac(z))
+        g = J.T @ np.asarray(res)
+        A = J.T @ J
+        accepted = False
+        for _ in range(12):
+            step = -np.linalg.solve(A + mu * np.diag(np.diag(A) + 1e-12), g)
+            zn = z + step
+            rn = rf(zn)
+            ln = 0.5 * float(rn @ rn) if bool(jnp.all(jnp.isfinite(rn))) else np.inf
+            if ln < loss:
+                z, res, loss, mu = zn, rn, ln, max(mu / 3, 1e-9)
+                accepted = True
+                break
+            mu *= 4
+        history.append(loss)
+        if not accepted or np.linalg.norm(step) < 1e-12:
+            break
+    return z, loss
+
+
+def _optax(r, z0, method, max_steps, tol, history, lr):
+    loss_fn = lambda z: 0.5 * jnp.sum(r(z) ** 2)
+    if method == "adam":
+        opt = optax.adam(lr)
+
+        @jax.jit
+        def step(z, state):
+            v, g = jax.value_and_grad(loss_fn)(z)
+            upd, state = opt.update(g, state, z)
+            return optax.apply_updates(z, upd), state, v
+    else:
+        opt = optax.lbfgs()
+        vg = optax.value_and_grad_from_state(loss_fn)
+
+        @jax.jit
+        def step(z, state):
+            v, g = vg(z, state=state)
+            upd, state = opt.update(g, state, z, value=v, grad=g, value_fn=loss_fn)
+            return optax.apply_updates(z, upd), state, v
+
+    z = jnp.asarray(z0)
+    state = opt.init(z)
+    best = (np.inf, z)
+    for _ in range(max_steps):
+        zn, state, v = step(z, state)
+        v = float(v)
+        history.append(v)
+        if v < best[0]:
+            best = (v, z)
+        if not np.isfinite(v) or v <= tol:
+            break
+        z = zn
+    final = float(jax.jit(loss_fn)(z))
+    if final < best[0]:
+        best = (final, z)
+    return best[1], best[0]
+
+
+def fit(model, params: StretchParams, residual_of_metrics: Callable, initial: Sequence[dict] | None = None,
+        method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-14, lr: float = 0.02,
+        group: str = "left", progress=print) -> dict:
+    """Fit ``params`` of ``model`` minimising ½‖residual_of_metrics(metrics)‖².
+
+    ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. Returns the
+    report of the best start plus every start's summary.
+    """
+    if method not in ("gauss-newton", "adam", "lbfgs"):
+        raise ValueError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
+    initial = list(initial or [{group: (1.0, 1.0, 1.0)}])
+    counter = SolveCounter()
+    r = make_residual(model, params, residual_of_metrics, counter, group)
+    runs = []
+    for k, start in enumerate(initial):
+        z0 = params.z_from(start)
+        hist: list[float] = []
+        n0 = counter.n
+        t0 = time.perf_counter()
+        if method == "gauss-newton":
+            z, loss = _gauss_newton(r, z0, max_steps, tol, hist)
+        else:
+            z, loss = _optax(r, z0, method, max_steps, tol, hist, lr)
+        sec = time.perf_counter() - t0
+        lam = {g: np.asarray(v).tolist() for g, v in params.stretches(z).items()}
+        runs.append(dict(start=start, z=np.asarray(z).tolist(), stretches=lam, loss=loss, loss_history=hist,
+                         solver_calls=counter.n - n0, seconds=sec))
+        if progress:
+            progress(f"[fit] start {k + 1}/{len(initial)} {method}: loss {loss:.3e} after {len(hist)} steps, "
+                     f"{counter.n - n0} solves, {sec:.1f} s; λ = {lam}")
+    best = min(runs, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
+    z = jnp.asarray(best["z"])
+    J = np.asarray(jax.jit(jax.jacfwd(r))(z))
+    final_metrics = {k: float(v) for k, v in model.metrics(theta_from_z(params, model, z, group)).items()}
+    return dict(method=method, params=params.names, best=best, runs=runs, metrics=final_metrics,
+                identifiability=_identifiability(J, params.names), total_solver_calls=counter.n,
+                total_seconds=sum(d["seconds"] for d in runs))

@@ -1,0 +1,115 @@
+"""Forward models for the inverse tools: ``metrics(theta) -> dict of JAX scalars``.
+
+A forward model names its parameters (``param_names``; stretch ratios of the growing side) and
+maps a parameter vector to metrics of the equilibrium, differentiably (implicit differentiation
+of :func:`jaxmorph.solve.implicit.equilibrium`). ``metrics`` also returns ``ok`` (did the solve
+converge) so that sweeps record failures instead of raising.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmorph.constraints import fix, nearest_node, symmetry
+from jaxmorph.errors import ParameterError
+from jaxmorph.growth import stretches_by_region
+from jaxmorph.materials import NeoHookean
+from jaxmorph.mesh import rectangle
+from jaxmorph.solid import solid_problem
+from jaxmorph.solve import NewtonOptions
+from jaxmorph.solve.implicit import equilibrium_with_status
+
+PARAM_NAMES = ("lR", "lh", "lz")
+
+
+def _triple(theta, names):
+    """(λR, λh, λz) from a vector over ``names`` (absent components are 1)."""
+    lam = jnp.ones(3)
+    for i, n in enumerate(names):
+        lam = lam.at[PARAM_NAMES.index(n)].set(theta[i])
+    return lam
+
+
+def canonical_names(names) -> tuple[str, ...]:
+    from inverse.params import _component
+
+    out = tuple(_component(n) for n in names)
+    if len(set(out)) != len(out):
+        raise ParameterError(f"parameter names repeat: {names}")
+    return out
+
+
+class Bilayer2D:
+    """A small demonstration model (fast, for tests and examples): a plane-strain strip
+    [0, 1] × [0, 0.1] mm whose lower half grows by (λR, λh, λz) = (λ across, λ along, out of plane
+    — unused) in the (y, x, z) frame, held by symmetry at x = 0. Metrics: tip deflection, tip axial
+    displacement, and the thickness ratio of the two layers at midspan.
+    """
+
+    def __init__(self, n: int = 12, names=("lR", "lh"), opts: NewtonOptions = NewtonOptions(), steps: int = 2):
+        self.param_names = canonical_names(names)
+        self.mesh = mesh = rectangle(n, 2, (1.0, 0.1), "tri6")
+        self.lower = np.asarray(mesh.points[mesh.cells[:, :3], 1].mean(axis=1) < 0.05)
+        frame = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # columns e_R=y, e_h=x, e_z
+        self.base = solid_problem(mesh, NeoHookean.from_E_nu(1.0, 0.3),
+                                  [symmetry("left", 0), fix(np.array([nearest_node(mesh, (0, 0))]), 1)],
+                                  frames=frame)
+        self.tip = nearest_node(mesh, (1.0, 0.05))
+        self.mid = [nearest_node(mesh, (0.5, y)) for y in (0.0, 0.05, 0.1)]
+        self.opts, self.steps = opts, steps
+
+    def problem(self, theta):
+        lam = _triple(jnp.asarray(theta, jnp.float64), self.param_names)
+        s = jnp.where(jnp.asarray(self.lower)[:, None, None], lam, 1.0)
+        return self.base.with_stretches(jnp.broadcast_to(s, self.base.growth.stretches.shape))
+
+    def metrics(self, theta) -> dict:
+        p = self.problem(theta)
+        u, ok = equilibrium_with_status(p, opts=self.opts, steps=self.steps)
+        x = jnp.asarray(self.mesh.points) + p.full_displacement(u)
+        a, b, c = self.mid
+        return dict(tip_deflection=x[self.tip, 1] - 0.05, tip_extension=x[self.tip, 0] - 1.0,
+                    thickness_ratio=jnp.linalg.norm(x[b] - x[a]) / jnp.linalg.norm(x[c] - x[b]), ok=ok)
+
+
+class Stomach3DForward:
+    """The 3D stomach tube of :mod:`jaxmorph.scenarios.stomach3d` with the LEFT side's stretch
+    ratios as parameters (``names`` ⊂ lR, lh, lz; the others 1). Metrics: bending angle (rad),
+    endoderm and mesoderm left/right width ratios, volume ratio."""
+
+    def __init__(self, names=PARAM_NAMES, params=None, opts: NewtonOptions = NewtonOptions(), steps: int = 1):
+        from jaxmorph.scenarios.stomach3d import LEFT_REGIONS, Stomach3DModel, Stomach3DParams
+
+        self.param_names = canonical_names(names)
+        self.model = Stomach3DModel(params or Stomach3DParams())
+        self.left_regions = LEFT_REGIONS
+        self.opts, self.steps = opts, steps
+
+    @property
+    def mesh(self):
+        return self.model.mesh
+
+    def problem(self, theta):
+        lam = _triple(jnp.asarray(theta, jnp.float64), self.param_names)
+        s = stretches_by_region(self.model.mesh, self.model.n_quad, {r: lam for r in self.left_regions})
+        return self.model.base.with_stretches(s)
+
+    def metrics(self, theta) -> dict:
+        p = self.problem(theta)
+        u, ok = equilibrium_with_status(p, opts=self.opts, steps=self.steps)
+        x = jnp.asarray(self.model.mesh.points) + p.full_displacement(u)
+        m = self.model.metrics
+        ratios = m.width_ratios(x)
+        out = dict(bending_angle=m.bending_angle(x), volume_ratio=m.volume_ratio(x), ok=ok)
+        out.update({f"{k}_ratio": v for k, v in ratios.items()})
+        return out
+
+
+MODELS = {"bilayer2d": Bilayer2D, "stomach3d": Stomach3DForward}
+
+
+def make_model(name: str, names=None, **kw):
+    if name not in MODELS:
+        raise ParameterError(f"unknown forward model {name!r}; known: {sorted(MODELS)}")
+    return MODELS[name](names=names, **kw) if names is not None else MODELS[name](**kw)
