@@ -37,16 +37,39 @@ def theta_from_z(params: StretchParams, model, z, group: str = "left"):
     return jnp.stack([lam[COMPONENTS.index(c)] for c in model.param_names])
 
 
-def make_residual(model, params: StretchParams, residual_of_metrics: Callable, counter: SolveCounter | None = None,
+def metric_residual(model, targets) -> Callable:
+    """``theta -> (weighted metric residuals, converged)`` for scalar targets."""
+    from inverse.targets import weighted_residuals
+
+    def f(theta):
+        m = model.metrics(theta)
+        return weighted_residuals(m, targets), m["ok"]
+
+    return f
+
+
+def shape_residual(model, points) -> Callable:
+    """``theta -> (Chamfer residuals of the deformed surface to ``points``, converged)``."""
+    from inverse.targets import chamfer_residuals
+
+    surf = jnp.asarray(model.surface_nodes)
+    pts = jnp.asarray(points)
+
+    def f(theta):
+        x, ok = model.state(theta)
+        return chamfer_residuals(x[surf], pts), ok
+
+    return f
+
+
+def make_residual(model, params: StretchParams, residual_fn: Callable, counter: SolveCounter | None = None,
                   group: str = "left") -> Callable:
-    """``z -> weighted residual vector``; NaN if the forward solve fails (the optimiser then
-    backtracks / the fit reports it)."""
+    """``z -> residual vector``; NaN where the forward solve fails (the optimiser backtracks)."""
     def r(z):
         if counter is not None:
             jax.debug.callback(counter.tick)
-        m = model.metrics(theta_from_z(params, model, z, group))
-        res = residual_of_metrics(m)
-        return jnp.where(m["ok"], res, jnp.nan)
+        res, ok = residual_fn(theta_from_z(params, model, z, group))
+        return jnp.where(ok, res, jnp.nan)
 
     return r
 
@@ -141,10 +164,11 @@ def _optax(r, z0, method, max_steps, tol, history, lr):
     return best[1], best[0]
 
 
-def fit(model, params: StretchParams, residual_of_metrics: Callable, initial: Sequence[dict] | None = None,
+def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[dict] | None = None,
         method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-14, lr: float = 0.02,
         group: str = "left", progress=print) -> dict:
-    """Fit ``params`` of ``model`` minimising ½‖residual_of_metrics(metrics)‖².
+    """Fit ``params`` of ``model`` minimising ½‖r‖², ``(r, ok) = residual_fn(theta)`` (see
+    :func:`metric_residual`, :func:`shape_residual`).
 
     ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. Returns the
     report of the best start plus every start's summary.
@@ -153,7 +177,7 @@ def fit(model, params: StretchParams, residual_of_metrics: Callable, initial: Se
         raise ValueError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
     initial = list(initial or [{group: (1.0, 1.0, 1.0)}])
     counter = SolveCounter()
-    r = make_residual(model, params, residual_of_metrics, counter, group)
+    r = make_residual(model, params, residual_fn, counter, group)
     runs = []
     for k, start in enumerate(initial):
         z0 = params.z_from(start)

@@ -64,10 +64,18 @@ class Bilayer2D:
         s = jnp.where(jnp.asarray(self.lower)[:, None, None], lam, 1.0)
         return self.base.with_stretches(jnp.broadcast_to(s, self.base.growth.stretches.shape))
 
-    def metrics(self, theta) -> dict:
+    @property
+    def surface_nodes(self) -> np.ndarray:
+        return np.unique(np.concatenate([self.mesh.facet_nodes(s) for s in ("top", "bottom", "right")]))
+
+    def state(self, theta):
+        """(deformed coordinates (N, 2), converged)."""
         p = self.problem(theta)
         u, ok = equilibrium_with_status(p, opts=self.opts, steps=self.steps)
-        x = jnp.asarray(self.mesh.points) + p.full_displacement(u)
+        return jnp.asarray(self.mesh.points) + p.full_displacement(u), ok
+
+    def metrics(self, theta) -> dict:
+        x, ok = self.state(theta)
         a, b, c = self.mid
         return dict(tip_deflection=x[self.tip, 1] - 0.05, tip_extension=x[self.tip, 0] - 1.0,
                     thickness_ratio=jnp.linalg.norm(x[b] - x[a]) / jnp.linalg.norm(x[c] - x[b]), ok=ok)
@@ -95,10 +103,19 @@ class Stomach3DForward:
         s = stretches_by_region(self.model.mesh, self.model.n_quad, {r: lam for r in self.left_regions})
         return self.model.base.with_stretches(s)
 
-    def metrics(self, theta) -> dict:
+    @property
+    def surface_nodes(self) -> np.ndarray:
+        """Nodes of the outer (serosal) surface: what an imaged outline would show."""
+        return self.model.mesh.facet_nodes("outer")
+
+    def state(self, theta):
+        """(deformed coordinates (N, 3), converged)."""
         p = self.problem(theta)
         u, ok = equilibrium_with_status(p, opts=self.opts, steps=self.steps)
-        x = jnp.asarray(self.model.mesh.points) + p.full_displacement(u)
+        return jnp.asarray(self.model.mesh.points) + p.full_displacement(u), ok
+
+    def metrics(self, theta) -> dict:
+        x, ok = self.state(theta)
         m = self.model.metrics
         ratios = m.width_ratios(x)
         out = dict(bending_angle=m.bending_angle(x), volume_ratio=m.volume_ratio(x), ok=ok)

@@ -97,3 +97,15 @@ def chamfer(x, target):
 def landmark_loss(x, indices, points):
     """Mean squared distance of the nodes ``indices`` from their landmark ``points``."""
     return jnp.mean(jnp.sum((jnp.asarray(x)[jnp.asarray(indices)] - jnp.asarray(points)) ** 2, axis=-1))
+
+
+def chamfer_residuals(x, target):
+    """Closest-point distances both ways, scaled so that ½‖r‖² equals :func:`chamfer`
+    (a residual vector for Gauss–Newton)."""
+    x = jnp.asarray(x)
+    target = jnp.asarray(target)[:, : x.shape[1]]
+    d2 = jnp.sum((x[:, None, :] - target[None, :, :]) ** 2, axis=-1)
+    # sqrt of a min of squares is smooth away from ties; the floor keeps its gradient finite
+    a = jnp.sqrt(jnp.min(d2, axis=1) + 1e-300) / jnp.sqrt(x.shape[0])
+    b = jnp.sqrt(jnp.min(d2, axis=0) + 1e-300) / jnp.sqrt(target.shape[0])
+    return jnp.concatenate([a, b])

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jaxmorph  # noqa: F401
-from inverse.fit import fit
+from inverse.fit import fit, metric_residual
 from inverse.models import Bilayer2D
 from inverse.params import StretchParams, parse_param_spec
 from inverse.sensitivity import sensitivity_matrix
@@ -137,7 +137,7 @@ def test_gauss_newton_fit_recovers_known_stretches(bilayer):
     targets = [Target("tip_deflection", float(true["tip_deflection"])),
                Target("thickness_ratio", float(true["thickness_ratio"]))]
     p = StretchParams(free={"left": ("lR", "lh")})
-    rep = fit(bilayer, p, lambda m: weighted_residuals(m, targets), method="gauss-newton", progress=None)
+    rep = fit(bilayer, p, metric_residual(bilayer, targets), method="gauss-newton", progress=None)
     np.testing.assert_allclose(rep["best"]["stretches"]["left"][:2], [0.9, 1.15], rtol=1e-6)
     assert rep["best"]["loss"] < 1e-12
     assert len(rep["identifiability"]["singular_values"]) == 2
