@@ -26,7 +26,7 @@ def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float) -> dict:
+def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, steps: int = 1) -> dict:
     import numpy as np
 
     from jaxmorph.solve import NewtonOptions, solve
@@ -41,14 +41,17 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float) -> d
     opts = NewtonOptions(rtol=rtol, linear_solver=solver)
     # The first solve traces and compiles; the second, on the same shapes, is the solve alone.
     t0 = time.perf_counter()
-    solve(p, opts=opts)
+    solve(p, opts=opts, steps=steps)
     first_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r = solve(p, opts=opts)
+    r = solve(p, opts=opts, steps=steps)
     solve_s = time.perf_counter() - t0
     compile_s = max(first_s - solve_s, 0.0)
     x = mesh.points + r.u
-    out = dict(problem=problem, n=n, cell_type=cell_type, solver=solver, rtol=rtol, dofs=mesh.n_points * 3,
+    from jaxmorph.solve.linear import default_backend_name
+
+    out = dict(problem=problem, n=n, cell_type=cell_type, steps=steps,
+               solver=default_backend_name() if solver == "auto" else solver, rtol=rtol, dofs=mesh.n_points * 3,
                free_dofs=p.n_free, nnz=p.pattern.nnz, setup_s=setup, compile_s=compile_s, solve_s=solve_s,
                newton_iterations=r.iterations,
                continuation_steps=len(r.accepted), rejected_steps=len(r.steps) - len(r.accepted),
@@ -67,12 +70,13 @@ def main():
     ap.add_argument("--one", nargs=3, metavar=("PROBLEM", "N", "CELL"))
     ap.add_argument("--solver", default="auto")
     ap.add_argument("--rtol", type=float, default=1e-10)
+    ap.add_argument("--steps", type=int, default=1, help="initial continuation steps (1/dt)")
     ap.add_argument("--sizes", default=None, help="e.g. cube=10,16;beam=4,8")
     ap.add_argument("--out", default=str(HERE / "results" / "solve.json"))
     args = ap.parse_args()
     if args.one:
         prob, n, ct = args.one
-        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol)))
+        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps)))
         return
     sizes = SIZES
     if args.sizes:

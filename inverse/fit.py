@@ -1,7 +1,7 @@
 """Fitting stretch ratios to targets by gradients through the equilibrium.
 
-Optimisers: ``adam`` and ``lbfgs`` (optax, each step one jitted function; L-BFGS with optax's
-zoom line search), and ``gauss-newton`` (Levenberg–Marquardt on the weighted residuals, with the
+Optimisers: ``adam`` and ``lbfgs`` (optax; L-BFGS directions with a backtracking Armijo search),
+and ``gauss-newton`` (Levenberg–Marquardt on the weighted residuals, with the
 Jacobian from forward-mode implicit derivatives — for a handful of parameters the cheapest).
 Multi-start runs every initial guess and keeps the best. The report includes the Gauss–Newton
 view of identifiability: the singular values of the weighted residual Jacobian at the optimum
@@ -127,41 +127,46 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3):
 
 
 def _optax(r, z0, method, max_steps, tol, history, lr):
-    loss_fn = lambda z: 0.5 * jnp.sum(r(z) ** 2)
-    if method == "adam":
-        opt = optax.adam(lr)
-
-        @jax.jit
-        def step(z, state):
-            v, g = jax.value_and_grad(loss_fn)(z)
-            upd, state = opt.update(g, state, z)
-            return optax.apply_updates(z, upd), state, v
-    else:
-        opt = optax.lbfgs()
-        vg = optax.value_and_grad_from_state(loss_fn)
-
-        @jax.jit
-        def step(z, state):
-            v, g = vg(z, state=state)
-            upd, state = opt.update(g, state, z, value=v, grad=g, value_fn=loss_fn)
-            return optax.apply_updates(z, upd), state, v
-
+    """Adam, or L-BFGS directions (optax's ``scale_by_lbfgs``) with a backtracking Armijo search
+    on the jitted loss. The line search runs in Python so that only the loss and its gradient are
+    compiled (optax's jitted zoom search would compile the equilibrium many times over)."""
+    loss_fn = jax.jit(lambda z: 0.5 * jnp.sum(r(z) ** 2))
+    vg = jax.jit(jax.value_and_grad(lambda z: 0.5 * jnp.sum(r(z) ** 2)))
+    opt = optax.adam(lr) if method == "adam" else optax.scale_by_lbfgs()
     z = jnp.asarray(z0)
     state = opt.init(z)
-    best = (np.inf, z)
+    v, g = vg(z)
+    v = float(v)
+    history.append(v)
     for _ in range(max_steps):
-        zn, state, v = step(z, state)
-        v = float(v)
-        history.append(v)
-        if v < best[0]:
-            best = (v, z)
         if not np.isfinite(v) or v <= tol:
             break
-        z = zn
-    final = float(jax.jit(loss_fn)(z))
-    if final < best[0]:
-        best = (final, z)
-    return best[1], best[0]
+        upd, state = opt.update(g, state, z)
+        if method == "adam":
+            z = optax.apply_updates(z, upd)
+        else:
+            d = -upd  # scale_by_lbfgs returns H·g (descent is its negative)
+            # the first L-BFGS direction is the raw gradient: cap steps at 0.1 in log λ (10 %) so
+            # it cannot jump to another branch of a non-convex misfit
+            dn = float(jnp.linalg.norm(d))
+            if dn > 0.1:
+                d = d * (0.1 / dn)
+            slope = float(jnp.dot(g, d))
+            if not slope < 0:
+                d, slope = -g, -float(jnp.dot(g, g))
+            a = 1.0
+            for _ in range(20):
+                vn = float(loss_fn(z + a * d))
+                if np.isfinite(vn) and vn <= v + 1e-4 * a * slope:
+                    break
+                a *= 0.5
+            else:
+                break
+            z = z + a * d
+        v, g = vg(z)
+        v = float(v)
+        history.append(v)
+    return z, v
 
 
 def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[dict] | None = None,
