@@ -31,6 +31,88 @@ def _cmd_verify(args) -> int:
     return 1 if failed else 0
 
 
+def _cmd_stomach3d(args) -> int:
+    """Thesis section 4.3: the 3D half tube under the thirteen growth hypotheses (or a user triple)."""
+    from jaxmorph.errors import ParameterError
+    from jaxmorph.scenarios import stomach3d as s3
+
+    try:
+        if args.lambdas is not None:
+            scenarios = [s3.user_scenario(s3.parse_lambdas(args.lambdas))]
+        elif args.scenario.lower() == "all":
+            scenarios = list(s3.SCENARIOS.values())
+        else:
+            scenarios = [s3.resolve_scenario(name) for name in args.scenario.split(",")]
+        params = s3.Stomach3DParams(resolution=args.resolution, frames=args.frames, nu=args.nu,
+                                    material=args.material)
+        params.mesh_resolution()
+    except ParameterError as exc:
+        print(f"jaxmorph stomach3d: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    print(f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
+          f"writing to {out}")
+    records = s3.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
+    print()
+    print(s3.format_table(records))
+    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    return 1 if any(not r.get("converged") for r in records) else 0
+
+
+def _cmd_stomach2d(args) -> int:
+    """Thesis section 4.2: the plane-strain section studies."""
+    from jaxmorph.errors import ParameterError
+    from jaxmorph.scenarios import stomach2d as s2
+
+    try:
+        studies = list(s2.STUDIES) if args.study == "all" else [args.study]
+        for st in studies:
+            s2.resolve_study(st)
+        params = s2.Stomach2DParams(resolution=args.resolution, nu=args.nu)
+        params.mesh_resolution()
+    except ParameterError as exc:
+        print(f"jaxmorph stomach2d: error: {exc}", file=sys.stderr)
+        return 2
+    model = s2.Stomach2DModel(params)
+    records = []
+    for st in studies:
+        records += s2.run_study(st, params, out_dir=args.out, plot=not args.no_plot, resume=args.resume, model=model)
+    print()
+    print(s2.format_table(records))
+    print(f"\nresults under {Path(args.out)} (per study: summary.json, summary.csv, <study>.png)")
+    return 0
+
+
+def _add_stomach_parsers(sub) -> None:
+    s3 = sub.add_parser("stomach3d", help="thesis 4.3: 3D stomach tube, figures 4.11-4.23 (default fig4.22)",
+                        description="Bend the 3D half-domain stomach tube by growing its left side. "
+                                    "Scenarios: fig4.11 ... fig4.23 (thesis figures), 'all', or --lambdas.")
+    s3.add_argument("--scenario", default="fig4.22",
+                    help="fig4.11 ... fig4.23, a comma-separated list, or 'all' (default fig4.22)")
+    s3.add_argument("--lambdas", default=None, metavar="LR,LH,LZ",
+                    help="a user growth triple λR,λh,λz for the left side, e.g. 1.0,1.0,1.2 (overrides --scenario)")
+    s3.add_argument("--resolution", default="coarse", help="coarse|medium|fine (or level1|level2|level3)")
+    s3.add_argument("--frames", default="analytic", choices=["analytic", "laplace"],
+                    help="growth frame: analytic cylindrical or the thesis's Laplace method")
+    s3.add_argument("--material", default="neo-hookean", choices=["neo-hookean", "nearly-incompressible"])
+    s3.add_argument("--nu", type=float, default=0.45, help="Poisson ratio (default 0.45)")
+    s3.add_argument("--out", default="out/stomach3d", help="output folder (default out/stomach3d)")
+    s3.add_argument("--resume", action="store_true", help="skip scenarios already finished in --out")
+    s3.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    s3.set_defaults(func=_cmd_stomach3d)
+
+    s2 = sub.add_parser("stomach2d", help="thesis 4.2: 2D stomach section studies",
+                        description="Plane-strain stomach section: stiffness, growth location, domain versus "
+                                    "boundary growth, stretch ratio.")
+    s2.add_argument("--study", default="lambda", choices=["stiffness", "location", "domain", "lambda", "all"])
+    s2.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
+    s2.add_argument("--nu", type=float, default=0.45, help="Poisson ratio (default 0.45)")
+    s2.add_argument("--out", default="out/stomach2d", help="output folder (default out/stomach2d)")
+    s2.add_argument("--resume", action="store_true", help="skip cases already finished in --out")
+    s2.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    s2.set_defaults(func=_cmd_stomach2d)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxmorph", description="Differentiable morphoelasticity in JAX")
     sub = p.add_subparsers(dest="command", required=True)
@@ -38,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default="out/verify", help="output folder (default: out/verify)")
     v.add_argument("--case", action="append", help="run only this case (repeatable)")
     v.set_defaults(func=_cmd_verify)
+    _add_stomach_parsers(sub)
     return p
 
 

@@ -3,3 +3,15 @@
 from jaxmorph.metrics.geometry import deformed_volume, fit_circle
 
 __all__ = ["deformed_volume", "fit_circle"]
+from jaxmorph.metrics.stomach import (  # noqa: E402
+    BendingMetrics,
+    cell_principal_stresses,
+    centreline_fit,
+    face_tilt,
+    max_principal_stress,
+    section_metrics,
+    tube_metrics,
+)
+
+__all__ += ["BendingMetrics", "cell_principal_stresses", "centreline_fit", "face_tilt", "max_principal_stress",
+            "section_metrics", "tube_metrics"]
