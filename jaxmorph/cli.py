@@ -121,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--case", action="append", help="run only this case (repeatable)")
     v.set_defaults(func=_cmd_verify)
     _add_stomach_parsers(sub)
+    from inverse.cli import register as _add_inverse_parsers
+
+    _add_inverse_parsers(sub)
     return p
 
 

@@ -13,7 +13,6 @@ from typing import Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float, Int
 
 from jaxmorph.constraints import Constraints, Dirichlet, build_constraints

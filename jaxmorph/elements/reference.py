@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Callable
 
 import equinox as eqx
@@ -50,11 +51,13 @@ class Element(eqx.Module):
 
     def N(self, xi) -> np.ndarray:
         """Shape functions at points ``xi`` (Q, dim) -> (Q, n_nodes)."""
-        return np.asarray(jax.vmap(self.shape_fn)(jnp.asarray(xi, dtype=jnp.float64)))
+        xi = np.ascontiguousarray(xi, dtype=np.float64)
+        return _evaluate(self.name, False, xi.tobytes(), xi.shape).copy()
 
     def dN(self, xi) -> np.ndarray:
         """Reference gradients at points ``xi`` (Q, dim) -> (Q, n_nodes, dim)."""
-        return np.asarray(jax.vmap(jax.jacfwd(self.shape_fn))(jnp.asarray(xi, dtype=jnp.float64)))
+        xi = np.ascontiguousarray(xi, dtype=np.float64)
+        return _evaluate(self.name, True, xi.tobytes(), xi.shape).copy()
 
     def rule(self, degree: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         return quadrature(self.shape, self.default_degree if degree is None else degree)
@@ -77,6 +80,16 @@ ELEMENTS: dict[str, Element] = {
     "tet10": Element("tet10", 3, 10, 2, "tetrahedron", 2, _tet10,
                      _with_midpoints(_TET_NODES, [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)])),
 }
+
+
+@functools.lru_cache(maxsize=256)
+def _evaluate(name: str, gradient: bool, xi_bytes: bytes, shape: tuple) -> np.ndarray:
+    # Cached: every mesh asks for the same few quadrature rules, and op-by-op JAX evaluation
+    # costs about a second per new shape.
+    fn = ELEMENTS[name].shape_fn
+    xi = jnp.asarray(np.frombuffer(xi_bytes, dtype=np.float64).reshape(shape))
+    f = jax.vmap(jax.jacfwd(fn) if gradient else fn)
+    return np.asarray(jax.jit(f)(xi))
 
 
 def get_element(cell_type: str) -> Element:

@@ -15,7 +15,7 @@ MESHIO_TYPES = {"tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10
 
 
 def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
-                   point_data: dict | None = None, metadata: dict | None = None) -> Path:
+                   point_data: dict | None = None) -> Path:
     """Write the reference mesh with ``displacement`` (3 components, ParaView's warp-by-vector),
     region ids and, given ``problem``, stress, first principal stress, J and det G.
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxmorph.mesh.topology import boundary_facets, cell_facets
 
-__all__ = ["plot_section", "plot_sections", "plot_tube", "rigid_align", "stress_norm"]
+__all__ = ["plot_section", "plot_sections", "plot_tube", "rigid_align", "sensitivity_heatmap", "stress_norm"]
 
 #: tri6 (and tri6 facet) split into 4 straight triangles, for drawing curved quadratic cells
 _TRI6_SPLIT = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
@@ -232,4 +232,23 @@ def plot_tube(mesh, u, values, path, title: str = "", station: float | None = No
     cb.set_label(f"first principal stress ({stress_unit}); tension blue, compression red", fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def sensitivity_heatmap(sens: dict, path) -> Path:
+    """Heat map of a normalised sensitivity matrix (``inverse.sensitivity.sensitivity_matrix``):
+    rows metrics, columns parameters, ∂ log m / ∂ log θ annotated in each cell."""
+    m = _mpl()
+    S = np.asarray(sens["normalised"], dtype=float)
+    fig = m["Figure"](figsize=(1.6 + 1.3 * S.shape[1], 0.9 + 0.45 * S.shape[0]))
+    ax = fig.add_subplot(1, 1, 1)
+    lim = float(np.nanmax(np.abs(S))) if np.any(np.isfinite(S)) else 1.0
+    im = ax.imshow(np.ma.masked_invalid(S), cmap="RdBu", vmin=-lim, vmax=lim, aspect="auto")
+    ax.set_xticks(range(S.shape[1]), sens["params"])
+    ax.set_yticks(range(S.shape[0]), sens["metrics"])
+    for i in range(S.shape[0]):
+        for j in range(S.shape[1]):
+            ax.text(j, i, "n/a" if not np.isfinite(S[i, j]) else f"{S[i, j]:.2f}", ha="center", va="center", fontsize=8)
+    ax.set_title(f"∂ log metric / ∂ log λ  ({sens.get('scenario', '')})", fontsize=9)
+    fig.colorbar(im, ax=ax, shrink=0.8)
     return _save(fig, path)

@@ -41,9 +41,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.constraints import fix, nearest_node, symmetry
@@ -54,8 +51,7 @@ from jaxmorph.materials import NearlyIncompressibleNeoHookean, NeoHookean
 from jaxmorph.mesh import Mesh, tube
 from jaxmorph.metrics.stomach import tube_metrics
 from jaxmorph.solid import solid_problem
-from jaxmorph.solve import NewtonOptions, SolveResult
-from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, StepRecord, linear_solve, newton
+from jaxmorph.solve import NewtonOptions, SolveResult, solve
 
 LAYERS = ("endoderm", "mesoderm")
 LEFT_REGIONS = ("endoderm_left", "mesoderm_left")
@@ -255,84 +251,16 @@ def wall_agrees(thesis_wall: str | None, ratios: dict) -> bool | None:
     raise ValueError(thesis_wall)
 
 
-# ----------------------------------------------------------------------------------------------
 # continuation with a tangent predictor
 # ----------------------------------------------------------------------------------------------
-@eqx.filter_jit
-def _tangent_predictor(problem, u, t, dt, opts: NewtonOptions):
-    """Euler predictor ``u + dt · du/dt`` with ``K du/dt = −∂r/∂t`` at the converged state (u, t),
-    shortened until no element inverts."""
-    g_t = jax.jvp(lambda s: jax.grad(problem.energy)(u, s), (t,), (jnp.ones_like(t),))[1]
-    d = linear_solve(problem.pattern, opts.linear_solver, problem.hessian_values(u, t), -g_t)
-    d = jnp.where(jnp.all(jnp.isfinite(d)), d, 0.0)
-
-    def bad(s):
-        return (~jnp.isfinite(problem.energy(u + s * dt * d, t + dt))) & (s > 1e-3)
-
-    s = jax.lax.while_loop(bad, lambda s: 0.5 * s, jnp.asarray(1.0))
-    s = jnp.where(jnp.isfinite(problem.energy(u + s * dt * d, t + dt)), s, 0.0)
-    return u + s * dt * d
-
-
 def solve_with_predictor(problem, opts: NewtonOptions = NewtonOptions(), steps: int = 2, min_dt: float = 1e-3,
                          max_attempts: int = 100, progress=None) -> SolveResult:
-    """Growth continuation like :func:`jaxmorph.solve.solve` (λ^t, t: 0 → 1, halving a failed
-    increment, doubling after an easy one) but starting each Newton solve from a tangent (Euler)
-    predictor instead of the previous solution.
-
-    Why: the grown-but-undeformed state of a tube with one half grown is under compressive
-    prestress, and its tangent is indefinite (negative eigenvalues from a few percent of growth
-    on): Newton from the previous solution then falls back to damped steepest-descent steps (the
-    thesis's fig4.11 took 112 iterations and two rejected increments). The predictor starts
-    near the new equilibrium, inside Newton's basin (fig4.11: 10 iterations).
-    """
-    u = jnp.zeros(problem.n_free)
-    t, dt = 0.0, 1.0 / steps
-    result = SolveResult(u_free=np.asarray(u), u=None, converged=False, energy=float("nan"))
-    tic = time.perf_counter()
-    first = True
-    for _ in range(max_attempts):
-        t_try = min(1.0, t + dt)
-        t0 = time.perf_counter()
-        try:
-            u0 = _tangent_predictor(problem, u, jnp.asarray(t, jnp.float64), jnp.asarray(t_try - t, jnp.float64),
-                                    opts)
-        except Exception:  # a singular tangent (e.g. at a bifurcation): start from the last solution
-            u0 = u
-        u_try, info = newton(problem, u0, jnp.asarray(t_try, jnp.float64), opts)
-        jax.block_until_ready(u_try)
-        sec = time.perf_counter() - t0
-        if first:
-            result.compile_seconds = sec
-            first = False
-        k = int(info["iterations"])
-        rec = StepRecord(t=float(t_try), status=int(info["status"]), iterations=k,
-                         residuals=[float(r) for r in np.asarray(info["residuals"])[: k + 1]], seconds=sec)
-        result.steps.append(rec)
-        if progress is not None:
-            progress(rec)
-        if rec.status == CONVERGED:
-            u, t = u_try, t_try
-            result.energy = float(info["energy"])
-            if t >= 1.0:
-                result.converged = True
-                break
-            if k <= 5:
-                dt = min(2 * dt, 1.0)
-        else:
-            dt *= 0.5
-            if dt < min_dt:
-                break
-    result.solve_seconds = time.perf_counter() - tic
-    result.u_free = np.asarray(u)
-    result.u = np.asarray(problem.full_displacement(u, t))
-    if not result.converged:
-        last = result.steps[-1]
-        raise ConvergenceError(
-            f"Newton solve did not converge: reached t = {t:.4g} of 1 after {len(result.steps)} attempts; last "
-            f"attempt at t = {last.t:.4g}: {STATUS_TEXT.get(last.status, last.status)} after {last.iterations} "
-            f"iterations, residual history {[f'{r:.2e}' for r in last.residuals[-6:]]}", result)
-    return result
+    """:func:`jaxmorph.solve.solve` with the tangent predictor: the grown-but-undeformed tube
+    (one half grown) is under compressive prestress and its tangent indefinite, so Newton from the
+    previous solution falls back to damped steps (fig4.11: 112 iterations); from the predictor,
+    10."""
+    return solve(problem, opts=opts, steps=steps, min_dt=min_dt, max_attempts=max_attempts,
+                 progress=progress, predictor=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -486,8 +414,7 @@ def write_outputs(model, scenario, problem, result, rec, out_dir: Path, plot=Tru
     d = out_dir / scenario.name
     d.mkdir(parents=True, exist_ok=True)
     files = {}
-    vtu = write_solution(d / f"{scenario.name}.vtu", model.mesh, result.u, problem,
-                         metadata=dict(scenario=scenario.name))
+    vtu = write_solution(d / f"{scenario.name}.vtu", model.mesh, result.u, problem)
     files["vtu"] = str(vtu)
     if plot:
         try:

@@ -4,11 +4,13 @@ package imports here.
 =============  ==========================================  ===================================
 name           package (pip)                                method
 =============  ==========================================  ===================================
-``pardiso``    ``pypardiso`` (pulls ``mkl``; x86-64 only)   MKL Pardiso, symmetric indefinite
-                                                            LDLᵀ (mtype −2) on the upper
-                                                            triangle, METIS ordering once per
-                                                            pattern (phase 11), numeric
-                                                            factorisation per values (phase 22)
+``pardiso``    ``pypardiso`` (pulls ``mkl``; x86-64 only)   MKL Pardiso on the upper triangle:
+                                                            Cholesky (mtype 2), symmetric
+                                                            indefinite LDLᵀ (mtype −2) when the
+                                                            matrix is not positive definite;
+                                                            METIS ordering once per pattern
+                                                            (phase 11), numeric factorisation
+                                                            per values (phase 22)
 ``mumps``      ``python-mumps`` (needs libmumps-seq-dev)    sequential MUMPS, symmetric LDLᵀ,
                                                             analysis once per pattern
 ``cholmod``    ``scikit-sparse`` (needs libsuitesparse-dev) CHOLMOD supernodal LLᵀ, symbolic
@@ -17,16 +19,21 @@ name           package (pip)                                method
 ``klu``        ``klujax``                                   KLU (SuiteSparse), symbolic
                                                             analysis once (slow on 3-D FE)
 ``superlu``    scipy                                        SuperLU, replaces the entry of
-                                                            :mod:`linear` with the same
-                                                            factorisation plus the checks below
+                                                            :mod:`linear`: same ordering, a
+                                                            diagonal pivot threshold of 0.01
+                                                            (not 0), and the checks below
 =============  ==========================================  ===================================
 
-Every backend here checks each solution: not finite, a relative residual ``‖Ax − b‖ / ‖b‖``
-above :attr:`CheckedBackend.residual_rtol` after up to two steps of iterative refinement, or a
-growth ``‖x‖ ‖A‖ / ‖b‖`` (a lower bound of the condition number) above
-:attr:`CheckedBackend.growth_limit`, raise :class:`SingularMatrixError` instead of returning
+Every backend here checks each solution (one sparse mat-vec): a solution that is not finite, a
+normwise backward error ``‖Ax − b‖ / (‖A‖ ‖x‖ + ‖b‖)`` above
+:attr:`CheckedBackend.backward_error_limit` after up to two steps of iterative refinement, or a
+growth ``‖A‖ ‖x‖ / ‖b‖`` (a lower bound of the condition number) above
+:attr:`CheckedBackend.growth_limit` raises :class:`SingularMatrixError` instead of returning
 garbage. A singular system that is *consistent* (``b`` in the range of ``A``) may be solved
-anyway: the answer then satisfies ``Ax = b`` to the tolerance.
+anyway: the answer then satisfies ``Ax = b`` to working precision.
+
+Errors are raised from ``_factorize`` / ``_solve``; :meth:`HostBackend.solve` turns those of the
+factorisation into an all-NaN answer (its convention for Newton), those of the solve propagate.
 
 See ``benchmarks/bench_linear.py`` for the measurements behind :func:`linear.default_backend_name`.
 """
@@ -80,12 +87,15 @@ class CheckedBackend(HostBackend):
     in :meth:`analyze`, done once per instance) and :meth:`_raw_solve`.
     """
 
-    #: relative residual accepted after refinement
-    residual_rtol: float = 1e-8
-    #: refine (at most ``max_refine`` steps) when the relative residual is above this
-    refine_rtol: float = 1e-12
+    #: normwise backward error ``‖r‖∞ / (‖A‖∞ ‖x‖∞ + ‖b‖∞)`` accepted after refinement (a
+    #: backward-stable factorisation gives ~1e-16 whatever the conditioning)
+    backward_error_limit: float = 1e-10
+    #: refine (at most ``max_refine`` steps) while the backward error is above this
+    refine_above: float = 1e-14
     max_refine: int = 2
-    #: ``‖x‖∞ ‖A‖∞ / ‖b‖∞`` above this (a lower bound of κ∞(A)) means numerically singular
+    #: relative residual ``‖r‖ / ‖b‖`` accepted when the factorisation perturbed pivots
+    perturbed_residual_limit: float = 1e-8
+    #: ``‖A‖∞ ‖x‖∞ / ‖b‖∞`` above this (a lower bound of κ∞(A)) means numerically singular
     growth_limit: float = 1e13
     #: whether the backend factorises symmetric indefinite matrices (tests use it)
     supports_indefinite: bool = True
@@ -95,8 +105,8 @@ class CheckedBackend(HostBackend):
         self._analysed = False
         self._A = None
         self._anorm = 0.0
-        self.n_factorizations = 0
-        self.n_solves = 0
+        self.solves = 0
+        self.refinement_steps = 0
 
     # -- to implement
     def _analyze(self) -> None:
@@ -107,6 +117,10 @@ class CheckedBackend(HostBackend):
 
     def _raw_solve(self, b: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+    def _perturbed(self) -> bool:
+        """Whether the last factorisation replaced tiny pivots (static pivoting)."""
+        return False
 
     # -- HostBackend interface
     def analyze(self) -> None:
@@ -125,52 +139,67 @@ class CheckedBackend(HostBackend):
         if self._anorm == 0.0:
             raise SingularMatrixError(f"{self.name}: the matrix is zero")
         self._factor_values(self._A.data)
-        self.n_factorizations += 1
 
     def _solve(self, b):
         b = np.asarray(b, dtype=np.float64)
         if b.shape[0] != self.pattern.n:
             raise ValueError(f"right-hand side has {b.shape[0]} rows, the matrix {self.pattern.n}")
-        self.n_solves += 1
+        self.solves += 1
         if b.ndim == 2 and b.shape[1] == 0:
             return np.zeros_like(b)
         x = np.asarray(self._raw_solve(b), dtype=np.float64).reshape(b.shape)
         return self._check(x, b)
 
     def _check(self, x, b):
+        """Refine if needed, then reject a solution that is not finite, whose normwise backward
+        error ``‖r‖ / (‖A‖ ‖x‖ + ‖b‖)`` (∞-norms, per column) stays above
+        :attr:`backward_error_limit`, or whose growth ``‖A‖ ‖x‖ / ‖b‖`` (a lower bound of
+        κ∞(A)) is above :attr:`growth_limit`."""
         A = self._A
-        bn = np.linalg.norm(b, axis=0)
-        safe_bn = np.where(bn > 0, bn, 1.0)
-        rel = np.inf
+        anorm = self._anorm
+        binf = np.max(np.abs(b), axis=0)
+        eta = np.inf
         for step in range(self.max_refine + 1):
             if not np.all(np.isfinite(x)):
                 raise SingularMatrixError(
                     f"{self.name}: the solution is not finite — the matrix is singular "
                     f"(n = {self.pattern.n})")
             r = b - A @ x
-            rel = float(np.max(np.linalg.norm(r, axis=0) / safe_bn))
-            if rel <= self.refine_rtol or step == self.max_refine:
+            denom = anorm * np.max(np.abs(x), axis=0) + binf
+            eta = float(np.max(np.max(np.abs(r), axis=0) / np.where(denom > 0, denom, 1.0)))
+            if eta <= self.refine_above or step == self.max_refine:
                 break
             x = x + np.asarray(self._raw_solve(r), dtype=np.float64).reshape(b.shape)
-        if rel > self.residual_rtol:
+            self.refinement_steps += 1
+        if self._perturbed():
+            # the factors are those of a perturbed matrix: backward stability says nothing,
+            # only a small residual shows that refinement repaired the perturbation
+            bn = np.linalg.norm(b, axis=0)
+            rel = float(np.max(np.linalg.norm(r, axis=0) / np.where(bn > 0, bn, 1.0)))
+            if rel > self.perturbed_residual_limit:
+                raise SingularMatrixError(
+                    f"{self.name}: relative residual {rel:.1e} after refinement of a factorisation "
+                    f"with perturbed pivots — the matrix is singular or numerically singular "
+                    f"(n = {self.pattern.n})")
+        if eta > self.backward_error_limit:
             raise SingularMatrixError(
-                f"{self.name}: relative residual {rel:.2e} after refinement "
-                f"(tolerance {self.residual_rtol:.0e}) — the matrix is singular or numerically "
+                f"{self.name}: backward error {eta:.1e} after refinement (limit "
+                f"{self.backward_error_limit:.0e}) — the matrix is singular or numerically "
                 f"singular (n = {self.pattern.n})")
-        binf = np.max(np.abs(b), axis=0)
-        xinf = np.max(np.abs(x), axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
-            growth = np.where(binf > 0, xinf * self._anorm / np.where(binf > 0, binf, 1.0), 0.0)
-        if np.max(growth) > self.growth_limit:
+            growth = float(np.max(np.where(
+                binf > 0, anorm * np.max(np.abs(x), axis=0) / np.where(binf > 0, binf, 1.0), 0.0)))
+        if growth > self.growth_limit:
             raise SingularMatrixError(
-                f"{self.name}: ‖x‖‖A‖/‖b‖ = {np.max(growth):.1e} — the matrix is numerically "
-                f"singular (condition number ≥ {np.max(growth):.0e}, n = {self.pattern.n})")
+                f"{self.name}: ‖A‖‖x‖/‖b‖ = {growth:.1e} — the matrix is numerically singular "
+                f"(condition number ≥ {growth:.0e}, n = {self.pattern.n})")
         return x
 
     def info(self) -> dict:
         """Diagnostics of the last factorisation (for benchmarks and logs)."""
         return dict(name=self.name, n=self.pattern.n, nnz=self.pattern.nnz,
-                    factorizations=self.n_factorizations, solves=self.n_solves)
+                    factorizations=self.factorizations, solves=self.solves,
+                    checked_refinement_steps=self.refinement_steps)
 
 
 # --------------------------------------------------------------------------- SuperLU
@@ -222,7 +251,7 @@ _PARDISO_ERRORS = {
     -1: "input inconsistent",
     -2: "not enough memory",
     -3: "reordering problem",
-    -4: "zero pivot, numerical factorisation or iterative refinement problem",
+    -4: "zero or negative pivot: the matrix is singular (or, for mtype 2, not positive definite)",
     -5: "unclassified (internal) error",
     -6: "reordering failed",
     -7: "diagonal matrix is singular",
@@ -264,14 +293,16 @@ def _i32(x):
     return ctypes.byref(ctypes.c_int32(int(x)))
 
 
-def _pardiso_release(pt, mtype, n):
-    """Phase −1: free everything Pardiso holds for this handle (finaliser; must not raise)."""
+def _pardiso_release(pt, iparm, mtype, n):
+    """Phase −1: free everything Pardiso holds for this handle (finaliser; must not raise).
+
+    ``iparm`` must be the handle's own: phase −1 reads it (with iparm[23] = 1, a zeroed array
+    here made MKL 2026.2 crash)."""
     if not pt.any():
         return
     try:
         lib = _load_mkl()
         dummy_i = np.zeros(1, dtype=np.int32)
-        iparm = np.zeros(64, dtype=np.int32)
         err = ctypes.c_int32(0)
         i32p = ctypes.POINTER(ctypes.c_int32)
         lib.pardiso(pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)), _i32(1), _i32(1),
@@ -283,131 +314,190 @@ def _pardiso_release(pt, mtype, n):
         pass
 
 
-class PardisoBackend(CheckedBackend):
-    """MKL Pardiso through ctypes (the library that ``pypardiso`` ships and finds).
+class _PardisoHandle:
+    """One Pardiso instance (``pt``, ``iparm``) of a given ``mtype`` on a shared matrix layout."""
 
-    * ``mtype = -2`` (real symmetric indefinite): Bunch–Kaufman pivoting within supernodes,
-      small pivots perturbed to ``1e-8 ‖A‖`` and then fixed by (automatic) iterative
-      refinement; it is as fast as the SPD Cholesky (``mtype = 2``) on the benchmark matrices
-      and also gives the inertia (number of negative eigenvalues) in :meth:`info`.
-    * Only the upper triangle is passed, zero-based, sorted; a missing diagonal is added as an
-      explicit zero (Pardiso needs every diagonal entry of a symmetric matrix).
-    * Phase 11 (METIS nested dissection, purely structural since scaling/matching are off)
-      once per pattern, phase 22 per new values, phase 33 per solve (several right-hand sides
-      in one call); phase −1 frees the memory when the backend is garbage collected.
-    * Threads: MKL's default, one per core (``MKL_NUM_THREADS`` overrides).
-    """
+    def __init__(self, lib, mtype: int, n: int, ia, ja, a):
+        self.lib, self.mtype, self.n = lib, mtype, n
+        self.ia, self.ja, self.a = ia, ja, a
+        self.pt = np.zeros(64, dtype=np.int64)
+        self.iparm = self._default_iparm(mtype)
+        self.perm = np.zeros(n, dtype=np.int32)
+        self.analysed = False
+        self.finalizer = weakref.finalize(self, _pardiso_release, self.pt, self.iparm, mtype, n)
 
-    name = "pardiso"
-    mtype = -2
-
-    def __init__(self, pattern: SparsePattern):
-        super().__init__(pattern)
-        self._lib = _load_mkl()
-        n = pattern.n
-        rows, cols = pattern.rows, pattern.indices
-        up = pattern.upper
-        # upper-triangle entries + explicit zero diagonals where missing
-        has_diag = np.zeros(n, dtype=bool)
-        has_diag[rows[up][cols[up] == rows[up]]] = True
-        miss = np.nonzero(~has_diag)[0]
-        r = np.concatenate([rows[up], miss])
-        c = np.concatenate([cols[up], miss])
-        src = np.concatenate([up, np.full(miss.size, -1, dtype=np.int64)])
-        order = np.lexsort((c, r))
-        self._src = src[order]
-        self._has_missing = miss.size > 0
-        self._ja = np.ascontiguousarray(c[order], dtype=np.int32)
-        self._ia = np.ascontiguousarray(
-            np.concatenate([[0], np.cumsum(np.bincount(r, minlength=n))]), dtype=np.int32)
-        self._a = np.zeros(self._ja.size, dtype=np.float64)
-        self._pt = np.zeros(64, dtype=np.int64)
-        self._iparm = self._default_iparm()
-        self._perm = np.zeros(n, dtype=np.int32)
-        self._finalizer = weakref.finalize(self, _pardiso_release, self._pt, self.mtype, n)
-
-    def _default_iparm(self):
+    @staticmethod
+    def _default_iparm(mtype):
         ip = np.zeros(64, dtype=np.int32)
         ip[0] = 1    # use the values below, not the defaults
-        ip[1] = 2    # METIS nested dissection (3 = OpenMP METIS: not faster on 2 cores)
+        ip[1] = 2    # METIS nested dissection (3, OpenMP METIS, was not faster on 2 cores)
         ip[3] = 0    # no iterative CGS solve
         ip[4] = 0    # no user permutation
         ip[5] = 0    # solution in x, b untouched
         ip[7] = 0    # iterative refinement: automatic (2 steps when pivots were perturbed)
-        ip[9] = 8 if self.mtype in (-2, 2) else 13  # pivot perturbation 1e-8 ‖A‖
+        ip[9] = 8    # pivot perturbation 1e-8 ‖A‖ (mtype −2)
         ip[10] = 0   # no scaling (would make the analysis depend on the values)
         ip[12] = 0   # no weighted matching (idem)
         ip[17] = -1  # report nnz(L)
         ip[18] = -1  # report Mflops of the factorisation
-        ip[20] = 1   # Bunch–Kaufman 1x1 and 2x2 pivoting (symmetric indefinite)
+        ip[20] = 1 if mtype == -2 else 0  # Bunch–Kaufman 1x1 and 2x2 pivoting for mtype −2
         ip[23] = 0   # classic one-level parallel factorisation
         ip[26] = 0   # no matrix checker (the pattern is built here)
         ip[34] = 1   # zero-based indexing
         return ip
 
-    def _call(self, phase, b=None, x=None, nrhs=1):
+    def call(self, phase, b=None, x=None, nrhs=1):
         i32p = ctypes.POINTER(ctypes.c_int32)
         err = ctypes.c_int32(0)
-        self._lib.pardiso(
-            self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)), _i32(1), _i32(1),
-            _i32(self.mtype), _i32(phase), _i32(self.pattern.n),
-            self._a.ctypes.data, self._ia.ctypes.data_as(i32p), self._ja.ctypes.data_as(i32p),
-            self._perm.ctypes.data_as(i32p), _i32(nrhs), self._iparm.ctypes.data_as(i32p),
+        self.lib.pardiso(
+            self.pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)), _i32(1), _i32(1),
+            _i32(self.mtype), _i32(phase), _i32(self.n),
+            self.a.ctypes.data, self.ia.ctypes.data_as(i32p), self.ja.ctypes.data_as(i32p),
+            self.perm.ctypes.data_as(i32p), _i32(nrhs), self.iparm.ctypes.data_as(i32p),
             _i32(0), None if b is None else b.ctypes.data, None if x is None else x.ctypes.data,
             ctypes.byref(err))
-        if err.value != 0:
-            msg = _PARDISO_ERRORS.get(err.value, "unknown error")
-            if err.value in (-4, -7):
-                raise SingularMatrixError(
-                    f"pardiso phase {phase}: {msg} (error {err.value}, n = {self.pattern.n})")
-            raise LinearSolverError(
-                f"pardiso phase {phase}: {msg} (error {err.value}, n = {self.pattern.n})")
+        return err.value
+
+    def check(self, code, phase):
+        if code != 0:
+            msg = _PARDISO_ERRORS.get(code, "unknown error")
+            text = (f"pardiso (mtype {self.mtype}) phase {phase}: {msg} (error {code}, "
+                    f"n = {self.n})")
+            raise (SingularMatrixError if code in (-4, -7) else LinearSolverError)(text)
+
+    def analyse(self):
+        if not self.analysed:
+            self.check(self.call(11), 11)
+            self.analysed = True
+
+    def free_factors(self):
+        """Phase 0: release L and U, keep the analysis."""
+        if self.analysed and self.pt.any():
+            self.call(0)
+
+    def release(self):
+        self.finalizer()
+        self.analysed = False
+
+
+class PardisoBackend(CheckedBackend):
+    """MKL Pardiso through ctypes (the library that ``pypardiso`` ships and finds).
+
+    * Cholesky first (``mtype = 2``, 20–30 % faster than LDLᵀ on the benchmark matrices); when
+      that meets a non-positive pivot (error −4: the matrix is not positive definite) the same
+      values are factorised as real symmetric indefinite (``mtype = −2``: Bunch–Kaufman
+      pivoting within supernodes, small pivots perturbed to ``1e-8 ‖A‖`` and repaired by
+      iterative refinement). After an indefinite matrix the next factorisation goes straight
+      to LDLᵀ, until one has no negative eigenvalue and no perturbed pivot. The LDLᵀ gives the
+      inertia (number of negative eigenvalues) in :meth:`info`.
+    * Only the upper triangle is passed, zero-based, column indices sorted in each row (the
+      pattern stores every diagonal entry, which Pardiso needs for a symmetric matrix).
+    * Phase 11 (METIS nested dissection, purely structural since scaling/matching are off)
+      once per pattern and mtype, phase 22 per new values, phase 33 per solve (several
+      right-hand sides in one call). The handle not in use has its factors freed (phase 0);
+      phase −1 frees everything when the backend is garbage collected (or :meth:`release`).
+    * Threads: MKL's default, one per core (``MKL_NUM_THREADS`` overrides).
+    """
+
+    name = "pardiso"
+    #: the mtypes tried in order; ``(-2,)`` for LDLᵀ only, ``(2,)`` for SPD only
+    mtypes: tuple[int, ...] = (2, -2)
+
+    def __init__(self, pattern: SparsePattern):
+        super().__init__(pattern)
+        lib = _load_mkl()
+        n = pattern.n
+        up = pattern.upper  # SparsePattern guarantees every diagonal entry is in the pattern
+        r, c = pattern.rows[up], pattern.indices[up]
+        order = np.lexsort((c, r))  # Pardiso wants sorted column indices in each row
+        self._src = np.ascontiguousarray(up[order])
+        ja = np.ascontiguousarray(c[order], dtype=np.int32)
+        ia = np.ascontiguousarray(np.concatenate([[0], np.cumsum(np.bincount(r, minlength=n))]),
+                                  dtype=np.int32)
+        self._a = np.zeros(ja.size, dtype=np.float64)
+        self._handles = {m: _PardisoHandle(lib, m, n, ia, ja, self._a) for m in self.mtypes}
+        self._try_spd = 2 in self.mtypes
+        self._active: _PardisoHandle | None = None
+        self.indefinite_factorizations = 0
 
     def _analyze(self):
-        self._call(11)
+        # the first handle now; the LDLᵀ one only when a matrix turns out indefinite
+        self._handles[self.mtypes[0]].analyse()
 
-    def _load_values(self, data):
-        if self._has_missing:
-            self._a[:] = np.where(self._src >= 0, data[np.maximum(self._src, 0)], 0.0)
-        else:
-            np.take(data, self._src, out=self._a)
+    def _run(self, h: _PardisoHandle):
+        h.analyse()
+        code = h.call(22)
+        if code == 0:
+            for other in self._handles.values():
+                if other is not h:
+                    other.free_factors()
+            self._active = h
+        return code
 
     def _factor_values(self, data):
-        self._load_values(data)
-        self._call(22)
+        np.take(data, self._src, out=self._a)
+        self._active = None
+        if self._try_spd and 2 in self._handles:
+            code = self._run(self._handles[2])
+            if code == 0:
+                return
+            if code != -4 or -2 not in self._handles:
+                self._handles[2].check(code, 22)
+        h = self._handles[-2]
+        h.check(self._run(h), 22)
+        self.indefinite_factorizations += 1
+        ip = h.iparm
+        # back to Cholesky first once the matrix is positive definite again
+        self._try_spd = bool(ip[22] == 0 and ip[13] == 0)
 
     def _raw_solve(self, b):
         # Pardiso wants column-major right-hand sides; an (n, m) C array is that after .T
         bt = np.ascontiguousarray(b.T)
         xt = np.zeros_like(bt)
-        self._call(33, bt, xt, nrhs=1 if b.ndim == 1 else b.shape[1])
+        h = self._active
+        h.check(h.call(33, bt, xt, nrhs=1 if b.ndim == 1 else b.shape[1]), 33)
         return xt.T
 
+    def _perturbed(self):
+        h = self._active
+        return h is not None and h.mtype == -2 and bool(h.iparm[13] > 0)
+
     def info(self):
-        ip = self._iparm
-        return dict(super().info(), mtype=self.mtype, threads=mkl_threads(),
-                    nnz_factor=int(ip[17]), mflops=int(ip[18]), perturbed_pivots=int(ip[13]),
-                    positive_eigenvalues=int(ip[21]), negative_eigenvalues=int(ip[22]),
-                    refinement_steps=int(ip[6]))
+        h = self._active
+        out = dict(super().info(), threads=mkl_threads(),
+                   indefinite_factorizations=self.indefinite_factorizations)
+        if h is not None:
+            ip = h.iparm
+            ldl = h.mtype == -2
+            out.update(mtype=h.mtype, nnz_factor=int(ip[17]), mflops=int(ip[18]),
+                       perturbed_pivots=int(ip[13]) if ldl else 0,
+                       positive_eigenvalues=int(ip[21]) if ldl else self.pattern.n,
+                       negative_eigenvalues=int(ip[22]) if ldl else 0,
+                       refinement_steps=int(ip[6]))
+        return out
 
     def release(self):
         """Free Pardiso's memory now (also done automatically on garbage collection)."""
-        self._finalizer()
+        for h in self._handles.values():
+            h.release()
+        self._active = None
         self._analysed = False
         self._key = None
 
 
+class PardisoLDLBackend(PardisoBackend):
+    """Pardiso LDLᵀ (mtype −2) always. Benchmark only."""
+
+    name = "pardiso-ldl"
+    mtypes = (-2,)
+
+
 class PardisoSPDBackend(PardisoBackend):
-    """Pardiso Cholesky (mtype 2). Benchmark only: fails (zero pivot) on indefinite matrices."""
+    """Pardiso Cholesky (mtype 2) only. Benchmark only: fails on indefinite matrices."""
 
     name = "pardiso-spd"
-    mtype = 2
+    mtypes = (2,)
     supports_indefinite = False
-
-    def _default_iparm(self):
-        ip = super()._default_iparm()
-        ip[20] = 0
-        return ip
 
 
 try:
@@ -417,6 +507,7 @@ except (ImportError, OSError):  # pypardiso / mkl not installed here
 else:
     register_backend(PardisoBackend)
     EXTRA_BACKENDS[PardisoSPDBackend.name] = PardisoSPDBackend
+    EXTRA_BACKENDS[PardisoLDLBackend.name] = PardisoLDLBackend
 
 
 # --------------------------------------------------------------------------- MUMPS
@@ -471,15 +562,17 @@ class MumpsBackend(CheckedBackend):
         return self._ctx.solve(np.array(b, dtype=np.float64, order="F"))
 
     def release(self):
-        ctx, self._ctx = self._ctx, None
-        if ctx is not None and ctx.mumps_instance is not None:
-            ctx.__exit__(None, None, None)
+        """Free MUMPS's memory now (also done when the backend is garbage collected).
 
-    def __del__(self):
-        try:
-            self.release()
-        except Exception:  # noqa: BLE001
-            pass
+        Not ``Context.__exit__``: in python-mumps 0.0.4 it sets ``job`` on the wrong object and
+        reruns the previous job (a solve on a freed right-hand side: heap corruption). Dropping
+        the instance runs MUMPS's ``job = -2`` in its ``__dealloc__``.
+        """
+        if self._ctx is not None:
+            self._ctx.mumps_instance = None
+            self._ctx = None
+            self._analysed = False
+            self._key = None
 
 
 if _mumps is not None:
@@ -570,7 +663,13 @@ class KLUBackend(CheckedBackend):
 
     def _factor_values(self, data):
         self._numeric = None  # frees the previous numeric factorisation
-        self._numeric = _klujax.factor(self._Ai, self._Aj, np.asarray(data), self._symbolic)
+        try:
+            self._numeric = _klujax.factor(self._Ai, self._Aj, np.asarray(data), self._symbolic)
+        except Exception as exc:  # noqa: BLE001 - jax.errors.JaxRuntimeError from the FFI call
+            msg = str(exc).splitlines()[0]
+            if "singular" in msg.lower():
+                raise SingularMatrixError(f"klu: {msg} (n = {self.pattern.n})") from None
+            raise LinearSolverError(f"klu: {msg}") from None
 
     def _raw_solve(self, b):
         return np.asarray(_klujax.solve_with_numeric(self._numeric, np.asarray(b), self._symbolic))

@@ -185,6 +185,22 @@ class SolveResult:
                     steps=[vars(s) for s in self.steps])
 
 
+@eqx.filter_jit
+def tangent_predictor(problem, u, t, dt, opts: NewtonOptions = NewtonOptions()):
+    """Euler predictor ``u + dt · du/dt`` with ``K du/dt = −∂r/∂t`` at the converged state (u, t),
+    shortened until no element inverts (falls back to ``u`` if the tangent is singular)."""
+    g_t = jax.jvp(lambda s: jax.grad(problem.energy)(u, s), (t,), (jnp.ones_like(t),))[1]
+    d = linear_solve(problem.pattern, opts.linear_solver, problem.hessian_values(u, t), -g_t)
+    d = jnp.where(jnp.all(jnp.isfinite(d)), d, 0.0)
+
+    def bad(s):
+        return (~jnp.isfinite(problem.energy(u + s * dt * d, t + dt))) & (s > 1e-3)
+
+    s = jax.lax.while_loop(bad, lambda s: 0.5 * s, jnp.asarray(1.0))
+    s = jnp.where(jnp.isfinite(problem.energy(u + s * dt * d, t + dt)), s, 0.0)
+    return u + s * dt * d
+
+
 def _record(t, info, seconds):
     k = int(info["iterations"])
     res = np.asarray(info["residuals"])[: k + 1]
@@ -193,12 +209,15 @@ def _record(t, info, seconds):
 
 
 def solve(problem, u0=None, opts: NewtonOptions = NewtonOptions(), steps: int = 1, min_dt: float = 1e-3,
-          max_attempts: int = 200, progress=None) -> SolveResult:
+          max_attempts: int = 200, progress=None, predictor: bool = False) -> SolveResult:
     """Equilibrium of ``problem`` at full growth by continuation in ``t`` (λ^t, prescribed u × t).
 
     Starts with ``1/steps`` increments; a failed Newton solve halves the increment (down to
-    ``min_dt``), an easy one (≤ 5 iterations) lets it grow again. Raises ConvergenceError (with
-    the diagnostics in ``.result``) if t = 1 cannot be reached.
+    ``min_dt``), an easy one (≤ 5 iterations) lets it grow again. With ``predictor`` each Newton
+    solve starts from the tangent (Euler) predictor instead of the last solution — worth it when
+    the grown-but-undeformed state is prestressed and its tangent indefinite (a tube grown on one
+    side: 112 → 10 iterations). Raises ConvergenceError (with the diagnostics in ``.result``) if
+    t = 1 cannot be reached.
     """
     u = jnp.zeros(problem.n_free) if u0 is None else jnp.asarray(u0, jnp.float64)
     t, dt = 0.0, 1.0 / steps
@@ -209,7 +228,10 @@ def solve(problem, u0=None, opts: NewtonOptions = NewtonOptions(), steps: int = 
         t_try = min(1.0, t + dt)
         t0 = time.perf_counter()
         # t as an array: a Python float would be a static argument and recompile at every step
-        u_try, info = newton(problem, u, jnp.asarray(t_try, jnp.float64), opts)
+        start = u
+        if predictor:
+            start = tangent_predictor(problem, u, jnp.asarray(t, jnp.float64), jnp.asarray(t_try - t, jnp.float64), opts)
+        u_try, info = newton(problem, start, jnp.asarray(t_try, jnp.float64), opts)
         jax.block_until_ready(u_try)
         sec = time.perf_counter() - t0
         if first:  # the first call includes tracing and compilation (zero when cached)
