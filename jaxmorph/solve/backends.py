@@ -536,10 +536,12 @@ class MumpsBackend(CheckedBackend):
                            shape=(pattern.n, pattern.n))
         self._ctx = _mumps.Context()
         self._ctx.set_matrix(coo, symmetric=True)
-        # set_matrix keeps the (1-based) arrays it handed to MUMPS; triu keeps our order
-        if self._ctx.data.size != up.size:
-            raise LinearSolverError("mumps: unexpected matrix layout")
-        self._factored = False
+        # set_matrix keeps the (1-based) arrays it handed to MUMPS; new values are written into
+        # its data array in place, which needs its entries in our order
+        ctx = self._ctx
+        if not (np.array_equal(np.asarray(ctx.row) - 1, pattern.rows[up])
+                and np.array_equal(np.asarray(ctx.col) - 1, pattern.indices[up])):
+            raise LinearSolverError("mumps: python-mumps reordered the matrix entries")
 
     def _analyze(self):
         try:

@@ -77,6 +77,7 @@ class HostBackend(abc.ABC):
         self.pattern = pattern
         self._key = None
         self._lock = threading.Lock()
+        self.last_error: str | None = None
         self.factorizations = 0  # counters, for tests and benchmarks
         self.refinements = 0
 
@@ -106,16 +107,20 @@ class HostBackend(abc.ABC):
         b = np.asarray(b, dtype=np.float64)
         data = np.ascontiguousarray(data, dtype=np.float64)
         with self._lock:
-            if reuse and self._key is not None:
-                x = self._refine(data, b)
-                if x is not None:
-                    return x
+            # One convention for failure: a singular or unsolvable tangent returns NaN (the
+            # reason is kept in ``last_error``); Newton then stops with status NOT_FINITE and
+            # ``solve`` raises ConvergenceError instead of continuing on a wrong direction.
             try:
+                if reuse and self._key is not None:
+                    x = self._refine(data, b)
+                    if x is not None:
+                        return x
                 self.factorize(data)
-            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError):
-                # a singular tangent: NaN lets the caller report it (Newton stops with NOT_FINITE)
+                return np.asarray(self._solve(b), dtype=np.float64)
+            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                self._key = None
                 return np.full(b.shape, np.nan)
-            return np.asarray(self._solve(b), dtype=np.float64)
 
     def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13):
         key = hashlib.sha1(data.tobytes()).digest()

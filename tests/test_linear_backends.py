@@ -1,0 +1,254 @@
+"""Every registered host direct solver: accuracy, factorisation reuse, several right-hand
+sides, indefinite matrices, and a clear error (no NaN) for a singular matrix."""
+
+from __future__ import annotations
+
+import functools
+import gc
+import threading
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from jaxmorph.errors import JaxmorphError
+from jaxmorph.solve import linear
+from jaxmorph.solve.backends import SingularMatrixError, available_backends
+
+NAMES = sorted(linear.BACKENDS)
+
+
+def _pattern(A: sp.csr_matrix):
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    return linear.SparsePattern(A.shape[0], A.indptr, A.indices), A.data.copy()
+
+
+def laplacian_2d(m: int, shift: float = 0.0) -> sp.csr_matrix:
+    """5-point Laplacian on an m × m grid with Dirichlet boundaries, minus ``shift`` I."""
+    T = sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+    I = sp.identity(m)
+    return (sp.kron(T, I) + sp.kron(I, T) - shift * sp.identity(m * m)).tocsr()
+
+
+def elasticity_2d(m: int, E: float = 1.0, nu: float = 0.3) -> sp.csr_matrix:
+    """P1 plane-strain elasticity on the unit square (m × m squares, 2 triangles each), left
+    edge clamped."""
+    g = np.linspace(0, 1, m + 1)
+    X, Y = np.meshgrid(g, g, indexing="ij")
+    xy = np.stack([X.ravel(), Y.ravel()], 1)
+    idx = np.arange((m + 1) ** 2).reshape(m + 1, m + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    tri = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    D = np.array([[lam + 2 * mu, lam, 0], [lam, lam + 2 * mu, 0], [0, 0, mu]])
+    P = xy[tri]
+    J = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=2)  # columns: edge vectors
+    dN = np.array([[-1, -1], [1, 0], [0, 1]], float)
+    G = np.einsum("aj,cji->cai", dN, np.linalg.inv(J))
+    B = np.zeros((len(tri), 3, 6))
+    B[:, 0, 0::2] = G[:, :, 0]
+    B[:, 1, 1::2] = G[:, :, 1]
+    B[:, 2, 0::2] = G[:, :, 1]
+    B[:, 2, 1::2] = G[:, :, 0]
+    Ke = np.einsum("cki,kl,clj->cij", B, D, B) * (0.5 * np.abs(np.linalg.det(J)))[:, None, None]
+    Ke = 0.5 * (Ke + Ke.transpose(0, 2, 1))
+    dofs = (2 * tri[:, :, None] + np.arange(2)).reshape(len(tri), -1)
+    n = 2 * len(xy)
+    K = sp.csr_matrix((Ke.ravel(), (np.repeat(dofs, 6, 1).ravel(), np.tile(dofs, (1, 6)).ravel())),
+                      shape=(n, n))
+    free = np.setdiff1d(np.arange(n), np.concatenate([2 * idx[0], 2 * idx[0] + 1]))
+    return K[free][:, free].tocsr()
+
+
+def saddle_point(m: int) -> sp.csr_matrix:
+    """[[L, Bᵀ], [B, 0]] with L a Laplacian and B picking averages of node pairs: symmetric,
+    indefinite, zero diagonal block (stored as explicit zeros: patterns keep every diagonal)."""
+    L = laplacian_2d(m)
+    n = L.shape[0]
+    k = n // 4
+    rows = np.repeat(np.arange(k), 2)
+    cols = np.stack([np.arange(k) * 4, np.arange(k) * 4 + 1], 1).ravel()
+    Bm = sp.csr_matrix((np.full(2 * k, 0.5), (rows, cols)), shape=(k, n))
+    Z = sp.csr_matrix((np.zeros(k), (np.arange(k), np.arange(k))), shape=(k, k))
+    return sp.bmat([[L, Bm.T], [Bm, Z]]).tocsr()
+
+
+@functools.lru_cache(maxsize=None)
+def _shift_41() -> float:
+    ev = np.linalg.eigvalsh(laplacian_2d(20).toarray())
+    assert ev[41] - ev[40] > 1e-3  # a clean gap: the shifted matrix is well conditioned
+    return 0.5 * (ev[40] + ev[41])
+
+
+def _relres(A, x, b):
+    return np.max(np.linalg.norm(A @ x - b, axis=0) / np.linalg.norm(b, axis=0))
+
+
+def _make(name, A):
+    pattern, data = _pattern(A)
+    return linear.BACKENDS[name](pattern), data, pattern.csr(data)
+
+
+def test_registry_and_default():
+    assert "superlu" in linear.BACKENDS
+    default = linear.default_backend_name()
+    assert default in linear.BACKENDS
+    assert available_backends()[0] == default
+    pattern, _ = _pattern(laplacian_2d(3))
+    assert linear.make_backend(None, pattern).name == default
+    with pytest.raises(ValueError, match="unknown linear solver"):
+        linear.make_backend("no-such-solver", pattern)
+
+
+def test_default_env_override(monkeypatch):
+    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "superlu")
+    assert linear.default_backend_name() == "superlu"
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("matrix", ["laplacian", "elasticity"])
+def test_spd(name, matrix):
+    A = laplacian_2d(30) if matrix == "laplacian" else elasticity_2d(16)
+    be, data, A = _make(name, A)
+    b = np.random.default_rng(0).standard_normal(A.shape[0])
+    x = be.solve(data, b)
+    assert x.shape == b.shape and np.all(np.isfinite(x))
+    assert _relres(A, x, b) <= 1e-10
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("matrix", ["shifted", "saddle"])
+def test_symmetric_indefinite(name, matrix):
+    cls = linear.BACKENDS[name]
+    if not getattr(cls, "supports_indefinite", True):
+        pytest.skip(f"{name} is for SPD matrices only")
+    if matrix == "shifted":
+        A = laplacian_2d(20, shift=_shift_41())  # 41 negative eigenvalues
+    else:
+        A = saddle_point(16)
+    be, data, A = _make(name, A)
+    b = np.random.default_rng(1).standard_normal(A.shape[0])
+    x = be.solve(data, b)
+    assert _relres(A, x, b) <= 1e-10
+    if matrix == "shifted" and name == "pardiso":
+        assert be.info()["negative_eigenvalues"] == 41
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_factorisation_reused_and_multiple_rhs(name):
+    be, data, A = _make(name, elasticity_2d(10))
+    calls = []
+    inner = be._factorize
+
+    def counting(d):
+        calls.append(1)
+        return inner(d)
+
+    be._factorize = counting
+    rng = np.random.default_rng(2)
+    B = rng.standard_normal((A.shape[0], 3))
+    X = be.solve(data, B)
+    assert X.shape == B.shape and _relres(A, X, B) <= 1e-10
+    x0 = be.solve(data.copy(), B[:, 0])  # same values (another buffer): no refactorisation
+    np.testing.assert_allclose(x0, X[:, 0], rtol=1e-9, atol=1e-12 * np.abs(X).max())
+    assert len(calls) == 1
+    data2 = data * 2.0  # new values: refactorised, answer halves
+    x2 = be.solve(data2, B[:, 0])
+    assert len(calls) == 2
+    np.testing.assert_allclose(x2, 0.5 * X[:, 0], rtol=1e-8, atol=1e-12 * np.abs(X).max())
+    assert be.solve(data2, np.zeros((A.shape[0], 0))).shape == (A.shape[0], 0)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("kind", ["neumann", "zero_row", "duplicate_rows"])
+def test_singular_raises(name, kind):
+    if kind == "neumann":
+        # pure-Neumann Laplacian (constants in the null space) and a generic right-hand side
+        T = sp.diags([-np.ones(19), np.r_[1.0, 2 * np.ones(18), 1.0], -np.ones(19)], [-1, 0, 1])
+        I = sp.identity(20)
+        A = (sp.kron(T, I) + sp.kron(I, T)).tocsr()
+    elif kind == "zero_row":
+        A = laplacian_2d(10).tocoo()
+        keep = (A.row != 7) & (A.col != 7)
+        # row/column 7 emptied, its diagonal slot kept as an explicit zero
+        A = sp.csr_matrix((np.r_[A.data[keep], 0.0], (np.r_[A.row[keep], 7], np.r_[A.col[keep], 7])),
+                          shape=A.shape)
+    else:
+        A = laplacian_2d(10).toarray()
+        A[5] = A[4]
+        A[:, 5] = A[:, 4]
+        A = sp.csr_matrix(A)
+    pattern, data = _pattern(A)
+    b = np.random.default_rng(3).standard_normal(A.shape[0])
+    # the backend contract: factorize + _solve raise a clear error, never return garbage
+    be = linear.BACKENDS[name](pattern)
+    with pytest.raises(SingularMatrixError, match="singular"):
+        be.factorize(data)
+        be._solve(b)
+    assert isinstance(SingularMatrixError("x"), (JaxmorphError, ValueError))
+    # through HostBackend.solve: the error, or all-NaN (its convention for a failed
+    # factorisation, which Newton reports as NOT_FINITE) — never a finite wrong answer
+    be = linear.BACKENDS[name](pattern)
+    try:
+        x = be.solve(data, b)
+    except SingularMatrixError:
+        return
+    assert np.all(np.isnan(x)), "a singular matrix gave a finite (wrong) solution"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_nonfinite_values_rejected(name):
+    be, data, _ = _make(name, laplacian_2d(5))
+    data[3] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        be.factorize(data)
+    assert np.all(np.isnan(be.solve(data, np.ones(25))))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_from_jit_through_pure_callback(name):
+    import jax
+    import jax.numpy as jnp
+
+    be, data, A = _make(name, laplacian_2d(8))
+
+    def host(d, b):
+        x = be.solve(np.asarray(d, dtype=np.float64), np.asarray(b, dtype=np.float64))
+        return x.astype(np.asarray(b).dtype)
+
+    @jax.jit
+    def f(d, b):
+        return jax.pure_callback(host, jax.ShapeDtypeStruct(b.shape, b.dtype), d, b)
+
+    b = np.linspace(1.0, 2.0, A.shape[0])
+    x = np.asarray(f(jnp.asarray(data, dtype=jnp.float32), jnp.asarray(b, dtype=jnp.float32)))
+    assert np.all(np.isfinite(x))
+    assert _relres(A, x.astype(np.float64), b) < 1e-5  # float32 in and out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_release_and_threads(name):
+    """Backends dropped and recreated on one pattern (Pardiso's phase −1, MUMPS's job −2 on
+    garbage collection) and two instances used from two threads at once."""
+    A = elasticity_2d(12)
+    pattern, data = _pattern(A)
+    A = pattern.csr(data)
+    b = np.ones(A.shape[0])
+    for it in range(4):
+        be = linear.BACKENDS[name](pattern)
+        assert _relres(A * (1 + it), be.solve(data * (1 + it), b), b) <= 1e-10
+        del be
+        gc.collect()
+    out = {}
+
+    def work(k):
+        be = linear.BACKENDS[name](pattern)
+        out[k] = [_relres(A, be.solve(data, b * (j + 1)), b * (j + 1)) for j in range(3)]
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(out) == 2 and max(max(v) for v in out.values()) <= 1e-10
