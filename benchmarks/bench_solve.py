@@ -64,6 +64,39 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, step
     return out
 
 
+def overhead(repeat: int = 20) -> list[dict]:
+    """Per-Newton-iteration cost at ~500 DOFs (what sweeps and fits pay thousands of times):
+    median over ``repeat`` warm solves of wall time / iterations."""
+    import numpy as np
+
+    from jaxmorph.constraints import symmetry
+    from jaxmorph.materials import NeoHookean
+    from jaxmorph.mesh import box, unit_square
+    from jaxmorph.solid import solid_problem
+    from jaxmorph.solve import NewtonOptions, solve
+    from jaxmorph.solve.linear import default_backend_name
+
+    rows = []
+    cases = [("square tri3 16x16", unit_square(16), [symmetry("left", 0), symmetry("bottom", 1)], [2.0, 0.5, 1.0]),
+             ("cube tet4 5x5x5", box(5, 5, 5), [symmetry("xmin", 0), symmetry("ymin", 1), symmetry("zmin", 2)],
+              [2.0, 0.5, 1.0])]
+    for name, mesh, bcs, lam in cases:
+        p = solid_problem(mesh, NeoHookean.from_E_nu(1.0, 0.3), bcs, stretches=lam)
+        for solver in ("auto", "superlu"):
+            opts = NewtonOptions(linear_solver=solver)
+            solve(p, opts=opts)
+            per = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                r = solve(p, opts=opts)
+                per.append((time.perf_counter() - t0) / r.iterations)
+            rows.append(dict(case=name, free_dofs=p.n_free, solver=default_backend_name() if solver == "auto" else solver,
+                             iterations=r.iterations, ms_per_iteration_median=1e3 * float(np.median(per)),
+                             ms_per_iteration_min=1e3 * float(np.min(per))))
+            print(rows[-1], flush=True)
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--one", nargs=3, metavar=("PROBLEM", "N", "CELL"))
@@ -72,7 +105,13 @@ def main():
     ap.add_argument("--steps", type=int, default=1, help="initial continuation steps (1/dt)")
     ap.add_argument("--sizes", default=None, help="e.g. cube=10,16;beam=4,8")
     ap.add_argument("--out", default=str(HERE / "results" / "solve.json"))
+    ap.add_argument("--overhead", action="store_true", help="only the per-iteration overhead at ~500 DOFs")
     args = ap.parse_args()
+    if args.overhead:
+        from jaxmorph.io import atomic_write_json, environment
+
+        atomic_write_json(HERE / "results" / "overhead.json", dict(rows=overhead(), environment=environment()))
+        return
     if args.one:
         prob, n, ct = args.one
         print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps)))

@@ -1,0 +1,104 @@
+"""Regenerate the tables of benchmarks/README.md from benchmarks/results/*.json.
+
+    python benchmarks/make_readme.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+R = HERE / "results"
+START, END = "<!-- tables:start -->", "<!-- tables:end -->"
+
+
+def load(name):
+    p = R / name
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def fmt(v, nd=3):
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{nd}g}"
+    return str(v)
+
+
+def table(head, rows):
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(fmt(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def env_line(d):
+    e = (d or {}).get("environment", {})
+    return f"_jax {e.get('jax')}, numpy {e.get('numpy')}, {e.get('machine')}, {e.get('cpu_count')} cores_"
+
+
+def main():
+    parts = []
+    d = load("fenicsx_compare.json")
+    if d:
+        rows = []
+        for r in d["rows"]:
+            jm, fx = r.get("jaxmorph", {}), r.get("fenicsx", {})
+            rows.append([r["problem"], r["dofs"], r["jaxmorph_steps"], jm.get("newton_iterations"), jm.get("solve_s"),
+                         jm.get("compile_s"), jm.get("peak_rss_mib"), fx.get("newton_iterations"), fx.get("solve_s"),
+                         fx.get("peak_rss_mib"), r.get("ratio_solve_s"), r.get("ratio_s_per_iteration"),
+                         r.get("ratio_peak_rss")])
+        parts.append("### jaxmorph vs FEniCSx (same meshes, energy, tolerance; run back to back)\n\n" + table(
+            ["problem", "DOFs", "jm initial steps", "jm Newton its", "jm solve s", "jm compile s", "jm peak MiB",
+             "FEniCSx its", "FEniCSx solve s", "FEniCSx peak MiB", "solve ratio", "s/iteration ratio",
+             "memory ratio"], rows) + "\n\n" + env_line(d))
+    d = load("solve.json")
+    if d:
+        rows = [[r["problem"], r.get("dofs"), r.get("free_dofs"), r.get("solver"), r.get("newton_iterations"),
+                 r.get("continuation_steps"), r.get("compile_s"), r.get("solve_s"), r.get("s_per_iteration"),
+                 r.get("peak_rss_mib"), r.get("max_nodal_error", r.get("tip_displacement_mean"))]
+                for r in d["rows"] if "error" not in r]
+        parts.append("### Newton solves (tet4)\n\n" + table(
+            ["problem", "DOFs", "free", "linear solver", "Newton its", "steps", "compile s", "solve s", "s/it",
+             "peak MiB", "check (cube: max nodal error; beam: mean tip u)"], rows) + "\n\n" + env_line(d))
+    d = load("overhead.json")
+    if d:
+        rows = [[r["case"], r["free_dofs"], r["solver"], r["iterations"], r["ms_per_iteration_median"],
+                 r["ms_per_iteration_min"]] for r in d["rows"]]
+        parts.append("### Per-iteration overhead at ~500 DOFs\n\n" + table(
+            ["case", "free DOFs", "linear solver", "Newton its", "ms/iteration (median of 20)", "min"], rows)
+            + "\n\n" + env_line(d))
+    d = load("assembly.json")
+    if d:
+        rows = [[r["cell_type"], r["cells"], r["dofs"], r["energy_grad_s"], r["tangent_s"],
+                 r["tangent_jax_hessian_s"], r["cells_per_s_energy_grad_tangent"]] for r in d["rows"]]
+        parts.append("### Assembly throughput\n\n" + table(
+            ["element", "cells", "DOFs", "energy+gradient s", "tangent s", "tangent via jax.hessian s",
+             "cells/s (energy+gradient+tangent)"], rows) + "\n\n" + env_line(d))
+    d = load("linear.json")
+    if d:
+        rows = []
+        for r in d["results"]:
+            if "factor_s" in r:
+                rows.append([r.get("size"), r.get("ndof"), r["backend"], r.get("analysis_s"),
+                             r.get("factor_min_s", r.get("factor_s")), r.get("solve_s"), r.get("residual"),
+                             r.get("rss_increase_mb"), r.get("loadavg_1min_before")])
+        parts.append("### Sparse direct solvers (one factorisation of the cube tangent)\n\n" + table(
+            ["matrix", "DOFs", "backend", "analysis s", "factor s (min)", "solve s", "rel. residual", "RSS + MB",
+             "load avg"],
+            rows) + "\n\n" + env_line(d))
+    for name in sorted(R.glob("inverse_*.json")):
+        d = json.loads(name.read_text())
+        rows = [[r["model"], r["dofs"], r["forward_s"], r["forward_plus_gradient_s"], r["gradient_extra_ratio"],
+                 r["sweep_points"], r["sweep_batched_s"], r["sweep_loop_s"], r["sweep_batched_over_loop"]]
+                for r in d["rows"]]
+        parts.append(f"### Gradients and sweeps ({name.stem})\n\n" + table(
+            ["model", "DOFs", "forward s", "forward+gradient s", "gradient extra / forward", "points",
+             "batched (vmap) s", "loop s", "batched / loop"], rows) + "\n\n" + env_line(d))
+    text = (HERE / "README.md").read_text()
+    i, j = text.index(START) + len(START), text.index(END)
+    (HERE / "README.md").write_text(text[:i] + "\n\n" + "\n\n".join(parts) + "\n\n" + text[j:])
+
+
+if __name__ == "__main__":
+    main()
