@@ -161,6 +161,7 @@ def run_sweep(point_fn: Callable, names: Sequence[str], points: np.ndarray, out,
     bs = run.batch_size
     records = []
     t0 = time.perf_counter()
+    progress = progress and len(todo) > 0
     if progress:
         _progress(0, len(todo), t0)
     with open(out_rank, "a") as f:
