@@ -25,7 +25,8 @@ def rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, steps: int = 1) -> dict:
+def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, steps: int = 1,
+            predictor: bool = False) -> dict:
     import numpy as np
 
     from jaxmorph.solve import NewtonOptions, solve
@@ -40,16 +41,16 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, step
     opts = NewtonOptions(rtol=rtol, linear_solver=solver)
     # The first solve traces and compiles; the second, on the same shapes, is the solve alone.
     t0 = time.perf_counter()
-    solve(p, opts=opts, steps=steps)
+    solve(p, opts=opts, steps=steps, predictor=predictor)
     first_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    r = solve(p, opts=opts, steps=steps)
+    r = solve(p, opts=opts, steps=steps, predictor=predictor)
     solve_s = time.perf_counter() - t0
     compile_s = max(first_s - solve_s, 0.0)
     x = mesh.points + r.u
     from jaxmorph.solve.linear import default_backend_name
 
-    out = dict(problem=problem, n=n, cell_type=cell_type, steps=steps,
+    out = dict(problem=problem, n=n, cell_type=cell_type, steps=steps, predictor=predictor,
                solver=default_backend_name() if solver == "auto" else solver, rtol=rtol, dofs=mesh.n_points * 3,
                free_dofs=p.n_free, nnz=p.pattern.nnz, setup_s=setup, compile_s=compile_s, solve_s=solve_s,
                newton_iterations=r.iterations,
@@ -103,9 +104,11 @@ def main():
     ap.add_argument("--solver", default="auto")
     ap.add_argument("--rtol", type=float, default=1e-10)
     ap.add_argument("--steps", type=int, default=1, help="initial continuation steps (1/dt)")
+    ap.add_argument("--predictor", action="store_true", help="continuation with the tangent predictor")
     ap.add_argument("--sizes", default=None, help="e.g. cube=10,16;beam=4,8")
     ap.add_argument("--out", default=str(HERE / "results" / "solve.json"))
     ap.add_argument("--overhead", action="store_true", help="only the per-iteration overhead at ~500 DOFs")
+    ap.add_argument("--merge", action="store_true", help="append to the existing results file")
     args = ap.parse_args()
     if args.overhead:
         from jaxmorph.io import atomic_write_json, environment
@@ -114,7 +117,7 @@ def main():
         return
     if args.one:
         prob, n, ct = args.one
-        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps)))
+        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps, args.predictor)))
         return
     sizes = SIZES
     if args.sizes:
@@ -122,10 +125,12 @@ def main():
     from jaxmorph.io import atomic_write_json, environment
 
     rows = []
+    if args.merge and Path(args.out).exists():
+        rows = json.loads(Path(args.out).read_text())["rows"]
     for prob, ns in sizes.items():
         for n in ns:
             cmd = [sys.executable, __file__, "--one", prob, str(n), "tet4", "--solver", args.solver,
-                   "--rtol", str(args.rtol)]
+                   "--rtol", str(args.rtol), "--steps", str(args.steps)] + (["--predictor"] if args.predictor else [])
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 row = dict(problem=prob, n=n, error=res.stderr[-2000:])

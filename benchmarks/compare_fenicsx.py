@@ -26,12 +26,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="cube=10,24;beam=4,8")
     ap.add_argument("--out", default=str(HERE / "results" / "fenicsx_compare.json"))
+    ap.add_argument("--merge", action="store_true", help="replace only the rows of the given sizes")
     args = ap.parse_args()
     from jaxmorph.io import atomic_write_json, environment
     from problems import PROBLEMS
 
     sizes = {k: [int(v) for v in vs.split(",")] for k, vs in (s.split("=") for s in args.sizes.split(";"))}
     rows = []
+    if args.merge and Path(args.out).exists():
+        rows = [r for r in json.loads(Path(args.out).read_text())["rows"]
+                if r["n"] not in sizes.get(r["problem"], [])]
     tmp = Path(tempfile.mkdtemp(prefix="jaxmorph-peer-"))
     for prob, ns in sizes.items():
         for n in ns:
@@ -40,7 +44,8 @@ def main():
             np.savez(npz, points=mesh.points, cells=mesh.cells)
             # the peer's continuation copies jaxmorph's; FEniCSx's Newton has no line search and
             # needs load steps on the beam, so both are also run with the same 10 initial steps
-            steps_list = [1] if prob == "cube" else [1, 10]
+            # (initial steps, tangent predictor): jaxmorph's best beam setting is 4 + predictor
+            configs = [(1, False)] if prob == "cube" else [(1, False), (10, False), (4, True)]
             peer_json = tmp / f"{prob}{n}.peer.json"
             subprocess.run(["/usr/bin/python3" if Path("/usr/bin/python3").exists() else sys.executable,
                             str(HERE / "peer_fenicsx.py"), "--mesh", str(npz), "--problem", prob,
@@ -54,11 +59,13 @@ def main():
                         peak_rss_mib=raw.get("memory", {}).get("peak_rss_mib"),
                         max_nodal_error=raw.get("max_nodal_error"), tip=raw.get("tip"),
                         load_average=raw.get("loadavg_before_solve"))
-            for steps in steps_list:
+            for steps, pred in configs:
                 res = subprocess.run([sys.executable, str(HERE / "bench_solve.py"), "--one", prob, str(n), "tet4",
-                                      "--steps", str(steps)], capture_output=True, text=True)
+                                      "--steps", str(steps)] + (["--predictor"] if pred else []),
+                                     capture_output=True, text=True)
                 jm = json.loads(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else {"error": res.stderr[-2000:]}
-                row = dict(problem=prob, n=n, dofs=mesh.n_points * 3, jaxmorph_steps=steps, jaxmorph=jm,
+                row = dict(problem=prob, n=n, dofs=mesh.n_points * 3, jaxmorph_steps=steps, jaxmorph_predictor=pred,
+                           jaxmorph=jm,
                            fenicsx=peer)
                 if "solve_s" in jm and peer.get("solve_s"):
                     row["ratio_solve_s"] = jm["solve_s"] / peer["solve_s"]

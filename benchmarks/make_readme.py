@@ -44,12 +44,13 @@ def main():
         rows = []
         for r in d["rows"]:
             jm, fx = r.get("jaxmorph", {}), r.get("fenicsx", {})
-            rows.append([r["problem"], r["dofs"], r["jaxmorph_steps"], jm.get("newton_iterations"), jm.get("solve_s"),
+            cfg = f"{r['jaxmorph_steps']}{' + predictor' if r.get('jaxmorph_predictor') else ''}"
+            rows.append([r["problem"], r["dofs"], cfg, jm.get("newton_iterations"), jm.get("solve_s"),
                          jm.get("compile_s"), jm.get("peak_rss_mib"), fx.get("newton_iterations"), fx.get("solve_s"),
                          fx.get("peak_rss_mib"), r.get("ratio_solve_s"), r.get("ratio_s_per_iteration"),
                          r.get("ratio_peak_rss")])
         parts.append("### jaxmorph vs FEniCSx (same meshes, energy, tolerance; run back to back)\n\n" + table(
-            ["problem", "DOFs", "jm initial steps", "jm Newton its", "jm solve s", "jm compile s", "jm peak MiB",
+            ["problem", "DOFs", "jm continuation", "jm Newton its", "jm solve s", "jm compile s", "jm peak MiB",
              "FEniCSx its", "FEniCSx solve s", "FEniCSx peak MiB", "solve ratio", "s/iteration ratio",
              "memory ratio"], rows) + "\n\n" + env_line(d))
     d = load("solve.json")
@@ -95,6 +96,34 @@ def main():
         parts.append(f"### Gradients and sweeps ({name.stem})\n\n" + table(
             ["model", "DOFs", "forward s", "forward+gradient s", "gradient extra / forward", "points",
              "batched (vmap) s", "loop s", "batched / loop"], rows) + "\n\n" + env_line(d))
+    d = load("fit.json")
+    if d and "recovery" in d:
+        r = d["recovery"]
+        rows = [["recovery from a finer-mesh shape", r["fit_dofs"], r["target_dofs"],
+                 ", ".join(f"{v:.4f}" for v in r["lambda_fit"]), ", ".join(f"{v:.4f}" for v in r["lambda_true"]),
+                 r["max_rel_error"], r["solver_calls"], r["seconds"]]]
+        w = d.get("width_ratios")
+        if w:
+            rows.append(["width ratios 0.7 / 0.9", r["fit_dofs"], "–", ", ".join(f"{v:.4f}" for v in w["lambda_fit"]),
+                         "–", w["max_abs_error"], w["solver_calls"], w["seconds"]])
+        parts.append("### Fits (3D stomach, Gauss–Newton)\n\n" + table(
+            ["fit", "fit DOFs", "target DOFs", "fitted (λR, λh, λz)", "true", "max rel. error (ratios: abs.)",
+             "solver calls", "seconds"], rows) + "\n\n" + env_line(d))
+    d = load("stomach.json")
+    if d and "convergence" in d:
+        c = d["convergence"]
+        rows = [[l["level"], l["dofs"], l["bending_angle_deg"], l["endoderm_ratio"], l["iterations"],
+                 l["solve_seconds"], l["peak_rss_mib"]] for l in c["levels"]]
+        parts.append("### Stomach fig4.22: mesh convergence of the bending angle (tet10)\n\n" + table(
+            ["level", "DOFs", "bending angle °", "endoderm L/R", "Newton its", "solve s", "peak MiB"], rows)
+            + "\n\n" + env_line(d))
+        t = d["scenarios"]["table"]
+        rows = [[r["scenario"], f"{r['lambda_R']:.4g}, {r['lambda_h']:.4g}, {r['lambda_z']:.4g}", r["bending_angle_deg"],
+                 r["endoderm_ratio"], r["mesoderm_ratio"], r["model_bending"], r["thesis_bending"],
+                 r["agrees_with_thesis"], r["iterations"], r["seconds"]] for r in t]
+        parts.append(f"### Stomach: the thirteen scenarios ({d['scenarios']['resolution']} resolution)\n\n" + table(
+            ["fig", "λR, λh, λz", "angle °", "endoderm L/R", "mesoderm L/R", "model", "thesis", "agrees",
+             "Newton its", "s"], rows))
     text = (HERE / "README.md").read_text()
     i, j = text.index(START) + len(START), text.index(END)
     (HERE / "README.md").write_text(text[:i] + "\n\n" + "\n\n".join(parts) + "\n\n" + text[j:])

@@ -158,7 +158,7 @@ def strip_arc(levels=((8, 1), (16, 2), (32, 4)), cell_types=("tri6",), L=1.0, H=
     out = []
     for ct in cell_types:
         errs = []
-        for na, nt in levels:
+        for level, (na, nt) in enumerate(levels):
             mesh, p, exact = strip_arc_problem(na, nt, ct, L=L, H=H)
             r = solve(p, opts=opts, steps=4)
             x = mesh.points + r.u
@@ -167,15 +167,14 @@ def strip_arc(levels=((8, 1), (16, 2), (32, 4)), cell_types=("tri6",), L=1.0, H=
             err = np.abs(x - exact).max() / L
             errs.append(err)
             case = f"strip arc kappa=pi {ct} {na}x{nt}"
-            out += [record(case, "midline curvature", 1 / radius, math.pi, tol=None),
+            finest = level == len(levels) - 1  # only the finest level's curvature is asserted
+            out += [record(case, "midline curvature", 1 / radius, math.pi, tol=1e-3 if finest else None),
                     record(case, "max nodal error / L", err, 0.0, tol=None),
                     record(case, "Newton iterations", r.iterations, 0, tol=None, absolute=True)]
         rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
         out.append(dict(case=f"strip arc kappa=pi {ct}", quantity="error falls under refinement (observed orders)",
                         value=float(rates.min()), expected=0.0, rel_error=float(errs[-1]), tol=None,
                         passed=bool(np.all(rates > 0.5)), orders=rates.tolist()))
-        out[-4]["tol"] = 1e-3
-        out[-4]["passed"] = out[-4]["rel_error"] <= 1e-3
     return out
 
 
