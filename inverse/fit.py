@@ -95,7 +95,7 @@ def _identifiability(J: np.ndarray, names: Sequence[str]) -> dict:
     return out
 
 
-def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3):
+def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3, progress=None):
     jac = jax.jit(jax.jacfwd(r))
     rf = jax.jit(r)
     z = jnp.asarray(z0)
@@ -121,6 +121,8 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3):
                 break
             mu *= 4
         history.append(loss)
+        if progress:
+            progress(f"[fit]   step {len(history) - 1}: loss {loss:.3e} (damping {mu:.1e})")
         if not accepted or np.linalg.norm(step) < 1e-12:
             break
     return z, loss
@@ -190,7 +192,7 @@ def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[d
         n0 = counter.n
         t0 = time.perf_counter()
         if method == "gauss-newton":
-            z, loss = _gauss_newton(r, z0, max_steps, tol, hist)
+            z, loss = _gauss_newton(r, z0, max_steps, tol, hist, progress=progress)
         else:
             z, loss = _optax(r, z0, method, max_steps, tol, hist, lr)
         sec = time.perf_counter() - t0
