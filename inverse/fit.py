@@ -95,7 +95,7 @@ def _identifiability(J: np.ndarray, names: Sequence[str]) -> dict:
     return out
 
 
-def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3, progress=None):
+def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_step=0.15):
     jac = jax.jit(jax.jacfwd(r))
     rf = jax.jit(r)
     z = jnp.asarray(z0)
@@ -111,7 +111,15 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-3, progress=None):
         A = J.T @ J
         accepted = False
         for _ in range(12):
-            step = -np.linalg.solve(A + mu * np.diag(np.diag(A) + 1e-12), g)
+            # Marquardt scaling with a floor: a parameter the data barely see (a near-zero
+            # column of J) must not get an undamped, huge step component
+            D = np.diag(A) + 1e-3 * np.trace(A) / A.shape[0] + 1e-300
+            step = -np.linalg.solve(A + mu * np.diag(D), g)
+            # trust region: at most 0.15 in log λ per step, so that a far Gauss-Newton step
+            # cannot send the forward solve into a region where continuation must crawl
+            sn = float(np.linalg.norm(step))
+            if sn > max_step:
+                step = step * (max_step / sn)
             zn = z + step
             rn = rf(zn)
             ln = 0.5 * float(rn @ rn) if bool(jnp.all(jnp.isfinite(rn))) else np.inf
