@@ -111,9 +111,10 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_s
         A = J.T @ J
         accepted = False
         for _ in range(12):
-            # Marquardt scaling with a floor: a parameter the data barely see (a near-zero
-            # column of J) must not get an undamped, huge step component
-            D = np.diag(A) + 1e-3 * np.trace(A) / A.shape[0] + 1e-300
+            # Levenberg damping with an isotropic scale (not Marquardt's diag(JᵀJ)): directions
+            # the data do not see (JᵀJ singular when parameters outnumber data) then get the
+            # minimum-norm step instead of a cheap, huge one
+            D = np.full(A.shape[0], np.trace(A) / A.shape[0] + 1e-300)
             step = -np.linalg.solve(A + mu * np.diag(D), g)
             # trust region: at most 0.15 in log λ per step, so that a far Gauss-Newton step
             # cannot send the forward solve into a region where continuation must crawl
