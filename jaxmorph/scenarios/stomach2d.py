@@ -362,7 +362,7 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
     ``<study>/<case>/{<case>.vtu, <case>.png, result.json}``, the study figure
     ``<study>/<study>.png`` (the cases side by side, one colour scale) and
     ``<study>/summary.{json,csv}``, each atomically as it finishes."""
-    from jaxmorph.io import atomic_write_json, atomic_write_text, write_solution
+    from jaxmorph.io import atomic_write_json, write_solution
     from jaxmorph.io.fields import solution_fields
 
     if study == "all":

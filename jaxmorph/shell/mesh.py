@@ -273,7 +273,7 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     cells = inv.reshape(-1, 6)
     keep = (cells[:, 0] != cells[:, 1]) & (cells[:, 1] != cells[:, 2]) & (cells[:, 2] != cells[:, 0])
-    cells, Vk = cells[keep], V[keep]
+    cells = cells[keep]
     # drop nodes that only degenerate cells used
     used = np.unique(cells)
     remap = -np.ones(points.shape[0], np.int64)

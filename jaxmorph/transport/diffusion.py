@@ -363,7 +363,6 @@ class DiffusionOperator(eqx.Module):
 
     def matvec(self, D, c):
         """``K(D) c`` for a full nodal vector c (N,)."""
-        k = self.cells.shape[1]
         Kc = jnp.einsum("e,eab,eb->ea", jnp.asarray(D), self.Ke, c[self.cells])
         return jnp.zeros(self.n_points, Kc.dtype).at[self.cells.ravel()].add(Kc.ravel())
 
