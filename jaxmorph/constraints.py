@@ -33,18 +33,23 @@ class Dirichlet:
     value: object = 0.0
 
     def nodes(self, mesh) -> np.ndarray:
-        w = self.where
-        if isinstance(w, str):
-            return mesh.facet_nodes(w)
-        if callable(w):
-            sel = np.nonzero(np.asarray(w(mesh.points), dtype=bool))[0]
-            if sel.size == 0:
-                raise MeshError("a Dirichlet predicate selected no node")
-            return sel
-        sel = np.unique(np.asarray(w, dtype=np.int64))
-        if sel.size and (sel.min() < 0 or sel.max() >= mesh.n_points):
-            raise MeshError(f"Dirichlet node index out of range [0, {mesh.n_points})")
+        return select_nodes(mesh, self.where, mesh.facet_nodes)
+
+
+def select_nodes(mesh, where: Where, named: Callable[[str], np.ndarray]) -> np.ndarray:
+    """Sorted node indices chosen by a set name (looked up with ``named``), a predicate on
+    ``mesh.points`` or explicit indices; an empty predicate or an index out of range raises."""
+    if isinstance(where, str):
+        return named(where)
+    if callable(where):
+        sel = np.nonzero(np.asarray(where(mesh.points), dtype=bool))[0]
+        if sel.size == 0:
+            raise MeshError("a boundary-condition predicate selected no node")
         return sel
+    sel = np.unique(np.asarray(where, dtype=np.int64))
+    if sel.size and (sel.min() < 0 or sel.max() >= mesh.n_points):
+        raise MeshError(f"node index out of range [0, {mesh.n_points})")
+    return sel
 
 
 def fix(where: Where, components: Sequence[int] | int | None = None, value=0.0) -> Dirichlet:

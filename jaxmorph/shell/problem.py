@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from jaxmorph.constraints import select_nodes
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material
@@ -46,17 +47,7 @@ Where = Union[str, np.ndarray, Sequence[int], Callable[[np.ndarray], np.ndarray]
 
 
 def _select(mesh: ShellMesh, where: Where) -> np.ndarray:
-    if isinstance(where, str):
-        return mesh.nodes(where)
-    if callable(where):
-        sel = np.nonzero(np.asarray(where(mesh.points), dtype=bool))[0]
-        if sel.size == 0:
-            raise MeshError("a shell boundary-condition predicate selected no node")
-        return sel
-    sel = np.unique(np.asarray(where, dtype=np.int64))
-    if sel.size and (sel.min() < 0 or sel.max() >= mesh.n_points):
-        raise MeshError(f"node index out of range [0, {mesh.n_points})")
-    return sel
+    return select_nodes(mesh, where, mesh.nodes)
 
 
 # ----------------------------------------------------------------------------------------------
