@@ -107,6 +107,22 @@ class Constraints(eqx.Module):
     n_dofs: int = eqx.field(static=True)
 
 
+def prescribe(values: np.ndarray, dofs: np.ndarray, v, where: Callable[[int], str],
+              what: str = "prescribed value", rtol: float = 1e-12) -> None:
+    """Write ``v`` into ``values[dofs]`` (NaN = not yet prescribed), in place. NaN/inf values, or a
+    value that differs from one already prescribed there, raise ParameterError naming
+    ``where(i)`` (the i-th entry's node/component)."""
+    v = np.broadcast_to(np.asarray(v, dtype=np.float64), dofs.shape)
+    if not np.all(np.isfinite(v)):
+        raise ParameterError(f"a {what} is NaN/inf")
+    old = values[dofs]
+    clash = np.isfinite(old) & (np.abs(old - v) > rtol * (1 + np.abs(v)))
+    if np.any(clash):
+        i = int(np.nonzero(clash)[0][0])
+        raise ParameterError(f"conflicting {what}s {old[i]} and {v[i]} on {where(i)}")
+    values[dofs] = v
+
+
 def build_constraints(mesh, bcs: Sequence[Dirichlet]) -> Constraints:
     """Collect conditions; conflicting values on one DOF raise ParameterError."""
     d = mesh.dim
@@ -122,17 +138,8 @@ def build_constraints(mesh, bcs: Sequence[Dirichlet]) -> Constraints:
             if callable(v):
                 v = np.asarray(v(mesh.points[nodes]), dtype=np.float64)
                 v = v[:, comp] if v.ndim == 2 else v
-            v = np.broadcast_to(np.asarray(v, dtype=np.float64), nodes.shape)
-            if not np.all(np.isfinite(v)):
-                raise ParameterError("a prescribed displacement is NaN/inf")
-            dofs = nodes * d + comp
-            old = values[dofs]
-            clash = np.isfinite(old) & (np.abs(old - v) > 1e-14 * (1 + np.abs(v)))
-            if np.any(clash):
-                i = int(np.nonzero(clash)[0][0])
-                raise ParameterError(f"conflicting prescribed values {old[i]} and {v[i]} on node "
-                                     f"{int(nodes[i])} component {comp}")
-            values[dofs] = v
+            prescribe(values, nodes * d + comp, v, lambda i: f"node {int(nodes[i])} component {comp}",
+                      what="prescribed displacement", rtol=1e-14)
     fixed = np.nonzero(np.isfinite(values))[0]
     free = np.nonzero(~np.isfinite(values))[0]
     return Constraints(free=free, fixed=fixed, fixed_values=values[fixed], n_dofs=n_dofs)

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from jaxmorph.constraints import select_nodes
+from jaxmorph.constraints import prescribe, select_nodes
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material
@@ -102,17 +102,8 @@ def _build_constraints(mesh: ShellMesh, bcs, order: int, U_ref: np.ndarray):
     values = np.full(n_dofs, np.nan)
 
     def put(nodes, k, comp, v):
-        dofs = nodes * npn + 3 * k + comp
-        v = np.broadcast_to(np.asarray(v, float), nodes.shape)
-        if not np.all(np.isfinite(v)):
-            raise ParameterError("a prescribed shell value is NaN/inf")
-        old = values[dofs]
-        clash = np.isfinite(old) & (np.abs(old - v) > 1e-12 * (1 + np.abs(v)))
-        if np.any(clash):
-            i = int(np.nonzero(clash)[0][0])
-            raise ParameterError(f"conflicting prescribed values {old[i]} and {v[i]} on node {int(nodes[i])}, "
-                                 f"order {k}, component {comp}")
-        values[dofs] = v
+        prescribe(values, nodes * npn + 3 * k + comp, v,
+                  lambda i: f"node {int(nodes[i])}, order {k}, component {comp}", what="prescribed shell value")
 
     for bc in bcs:
         nodes = _select(mesh, bc.where)

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from jaxmorph.constraints import Dirichlet
+from jaxmorph.constraints import Dirichlet, prescribe
 from jaxmorph.elements import element_geometry, get_element
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.mesh import Mesh
@@ -213,16 +213,8 @@ def _dirichlet_values(mesh: Mesh, dirichlet) -> tuple[np.ndarray, np.ndarray]:
     for where, value in items:
         nodes = Dirichlet(where, (0,)).nodes(mesh)
         v = value(mesh.points[nodes]) if callable(value) else value
-        v = np.broadcast_to(np.asarray(v, dtype=np.float64), nodes.shape)
-        if not np.all(np.isfinite(v)):
-            raise ParameterError(f"Dirichlet value on {where!r} is NaN/inf")
-        old = vals[nodes]
-        clash = np.isfinite(old) & (np.abs(old - v) > 1e-12 * (1 + np.abs(v)))
-        if np.any(clash):
-            i = int(np.nonzero(clash)[0][0])
-            raise ParameterError(f"conflicting Dirichlet values {old[i]:g} and {v[i]:g} on node {int(nodes[i])} "
-                                 f"(the sets touch; give the shared nodes one value)")
-        vals[nodes] = v
+        prescribe(vals, nodes, v, lambda i: f"node {int(nodes[i])} (the sets touch; give the shared nodes one value)",
+                  what=f"Dirichlet value on {where!r}")
     nodes = np.nonzero(np.isfinite(vals))[0]
     return nodes, vals[nodes]
 
