@@ -178,9 +178,11 @@ class _Grid:
 # ----------------------------------------------------------------------------------------------
 # P1 -> P2
 # ----------------------------------------------------------------------------------------------
-def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | None) -> Mesh:
+def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | None,
+                  midpoint_rule: Callable | None = None) -> Mesh:
     """Add edge midpoints; ``cell_ref`` (E, k, d) are per-cell reference vertex coordinates
-    (per cell so that periodic seams average correctly), mapped to space by ``mapping``."""
+    (per cell so that periodic seams average correctly), mapped to space by ``mapping``;
+    ``midpoint_rule(ref_a, ref_b)`` (M, d) -> (M, d) replaces the plain average."""
     if mesh.cell_type not in _QUAD:
         raise MeshError(f"to_quadratic needs a tri3 or tet4 mesh, got {mesh.cell_type}")
     kind = simplex_kind(mesh.cell_type)
@@ -194,7 +196,8 @@ def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | N
     else:
         ne = le.shape[0]
         c, l = first // ne, first % ne
-        ref = 0.5 * (cell_ref[c, le[l, 0]] + cell_ref[c, le[l, 1]])
+        ra, rb = cell_ref[c, le[l, 0]], cell_ref[c, le[l, 1]]
+        ref = 0.5 * (ra + rb) if midpoint_rule is None else np.asarray(midpoint_rule(ra, rb), dtype=np.float64)
         mid = np.asarray(mapping(ref), dtype=np.float64)
         if mid.shape != (edges.shape[0], points.shape[1]):
             want = (edges.shape[0], points.shape[1])
@@ -216,7 +219,7 @@ def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | N
 
 
 def to_quadratic(mesh: Mesh, mapping: Callable | None = None,
-                 reference_points: np.ndarray | None = None) -> Mesh:
+                 reference_points: np.ndarray | None = None, midpoint_rule: Callable | None = None) -> Mesh:
     """Promote a tri3/tet4 mesh to tri6/tet10 by adding one node per distinct edge.
 
     Shared edges get one node (deduplicated). Facet sets become line3/tri6 facets with their
@@ -229,6 +232,10 @@ def to_quadratic(mesh: Mesh, mapping: Callable | None = None,
             surface). Without it, midpoints are the straight edge midpoints.
         reference_points: (N, d_ref) reference coordinates of the vertices passed to ``mapping``;
             defaults to ``mesh.points``. Vertices keep their physical coordinates.
+        midpoint_rule: optional ``(ref_a, ref_b) -> ref_mid`` (arrays (M, d_ref)) replacing the
+            average of the two vertices' reference coordinates, e.g. at a pole of a polar map,
+            where the pole's angle is arbitrary and the edge's midpoint should follow the other
+            vertex's meridian.
     Returns:
         The quadratic mesh; vertex numbering unchanged, midpoint nodes appended after them.
     """
@@ -238,7 +245,7 @@ def to_quadratic(mesh: Mesh, mapping: Callable | None = None,
         if ref.shape[0] != mesh.n_points:
             raise MeshError(f"reference_points has {ref.shape[0]} rows, the mesh {mesh.n_points} points")
         cell_ref = ref[np.asarray(mesh.cells)]
-    return _to_quadratic(mesh, mapping, cell_ref)
+    return _to_quadratic(mesh, mapping, cell_ref, midpoint_rule)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from jaxmorph.transport.diffusion import (
     diffusivity_per_cell,
     element_stiffness,
     facet_quadrature,
+    flux_projection,
     neumann_load,
     solve_diffusion,
 )
@@ -25,6 +26,7 @@ __all__ = [
     "diffusivity_per_cell",
     "element_stiffness",
     "facet_quadrature",
+    "flux_projection",
     "neumann_load",
     "solve_diffusion",
 ]

@@ -44,6 +44,7 @@ __all__ = [
     "assemble_stiffness",
     "neumann_load",
     "boundary_mass",
+    "flux_projection",
     "DiffusionSolution",
     "solve_diffusion",
     "DiffusionOperator",
@@ -219,6 +220,66 @@ def _dirichlet_values(mesh: Mesh, dirichlet) -> tuple[np.ndarray, np.ndarray]:
     return nodes, vals[nodes]
 
 
+def _edge_midpoints(fac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique (midside node, its two corner nodes) of quadratic facets (F, 3) lines / (F, 6) tri6."""
+    if fac.shape[1] == 3:  # line3: a, b, mid
+        rows = fac[:, [2, 0, 1]]
+    else:
+        rows = np.concatenate([fac[:, [3, 0, 1]], fac[:, [4, 1, 2]], fac[:, [5, 2, 0]]])
+    _, first = np.unique(rows[:, 0], return_index=True)
+    rows = rows[first]
+    return rows[:, 0], rows[:, 1:]
+
+
+def flux_projection(mesh: Mesh, name: str | np.ndarray, space: str = "P2", degree: int = 4) -> Callable:
+    """A linear map ``r (N,) -> φ (N,)`` from a boundary residual (the consistent flux, tested
+    with the mesh's shape functions) to its L2 projection onto the P2 or P1 trace space of facet
+    set ``name`` (NaN off the set). The factorisation is done once; see
+    :meth:`DiffusionSolution.flux_density`."""
+    fq = facet_quadrature(mesh, name)
+    fac = fq.facets
+    n = mesh.n_points
+    linear_mesh = fac.shape[1] in (2, 3) and mesh.cell_type in ("tri3", "tet4")
+    if space not in ("P1", "P2"):
+        raise ParameterError(f"flux space must be 'P1' or 'P2', got {space!r}")
+    if space == "P2" or linear_mesh:
+        nodes = np.unique(fac)
+        M = _coo(fac, np.einsum("fq,qa,qb->fab", fq.wdet, fq.N, fq.N), n)[nodes][:, nodes].tocsc()
+        lu = spla.splu(M)
+
+        def project(r):
+            out = np.full(n, np.nan)
+            out[nodes] = lu.solve(np.asarray(r, np.float64)[nodes])
+            return out
+
+        return project
+    kc = 2 if mesh.dim == 2 else 3
+    corners = fac[:, :kc]
+    if mesh.dim == 2:
+        s, _ = np.polynomial.legendre.leggauss(3)
+        s = 0.5 * (s + 1)
+        N1 = np.stack([1 - s, s], axis=1)
+    else:
+        s, _ = get_element("tri6").rule(4)
+        N1 = get_element("tri3").N(s)
+    nodes = np.unique(corners)
+    M = _coo(corners, np.einsum("fq,qa,qb->fab", fq.wdet, N1, N1), n)[nodes][:, nodes].tocsc()
+    lu = spla.splu(M)
+    mids, ends = _edge_midpoints(fac)
+
+    def project(r):
+        r = np.asarray(r, np.float64)
+        R1 = r.copy()
+        np.add.at(R1, ends[:, 0], 0.5 * r[mids])
+        np.add.at(R1, ends[:, 1], 0.5 * r[mids])
+        out = np.full(n, np.nan)
+        out[nodes] = lu.solve(R1[nodes])
+        out[mids] = 0.5 * (out[ends[:, 0]] + out[ends[:, 1]])
+        return out
+
+    return project
+
+
 # ----------------------------------------------------------------------------------------------
 # the solve
 # ----------------------------------------------------------------------------------------------
@@ -256,19 +317,23 @@ class DiffusionSolution:
         """The diffusive flux leaving through Dirichlet set ``name``: ``∫_Γ J·n`` with ``J = −D∇c``."""
         return -self.normal_flux(name)
 
-    def flux_density(self, name: str) -> np.ndarray:
+    def flux_density(self, name: str, space: str = "P2") -> np.ndarray:
         """Nodal ``n·D∇c`` on Dirichlet set ``name``: the L2 projection of the consistent flux onto
-        the set's trace space (``M_Γ φ = r`` on the set's nodes). Returns (N,) with NaN off the set.
+        a trace space of the set (``M_Γ φ = r``). Returns (N,) with NaN off the set.
+
+        ``space="P2"``: the full trace space of the mesh (for tri6/tet10 the projection of a
+        boundary-layer flux can oscillate between corner and midside nodes on coarse meshes).
+        ``space="P1"``: the piecewise-linear trace on the facet corners (the residual tested with
+        the P1 hat functions ``N_a + ½ Σ N_mid``); midside values interpolate their edge. Smoother,
+        and as consistent: ``∫_Γ φ v = ⟨r, v⟩`` for every P1 v, so ``∫_Γ φ`` is still exact.
 
         (A lumped division by nodal areas fails for P2 facets, whose corner shape functions
-        integrate to zero on triangles; the projection does not.)
+        integrate to zero on triangles; the projections do not.)
         """
-        nodes = self.mesh.facet_nodes(name)
-        M = boundary_mass(self.mesh, name).tocsr()[nodes][:, nodes].tocsc()
-        phi = spla.spsolve(M, self.reaction[nodes])
-        out = np.full(self.mesh.n_points, np.nan)
-        out[nodes] = phi
-        return out
+        key = (name, space)
+        if key not in self._cache:
+            self._cache[key] = flux_projection(self.mesh, name, space)
+        return self._cache[key](self.reaction)
 
     def gradient(self, degree: int | None = None) -> np.ndarray:
         """``∇c`` at the quadrature points, (E, Q, dim)."""
