@@ -113,6 +113,69 @@ def _add_stomach_parsers(sub) -> None:
     s2.set_defaults(func=_cmd_stomach2d)
 
 
+def _cmd_lung(args) -> int:
+    """Thesis chapter 5: morphogen flux on the lung-bud epithelium and the shell's growth."""
+    from jaxmorph.errors import ParameterError
+    from jaxmorph.scenarios.lung.geometry import LungGeometry
+    from jaxmorph.scenarios.lung.model import LungParams
+    from jaxmorph.scenarios.lung import run as lr
+
+    def params(**geo):
+        g = LungGeometry(**{**dict(case=args.case, L=args.L, thickness=args.thickness, axes_of=args.axes_of), **geo})
+        return LungParams(geometry=g, resolution=args.resolution, beta=args.beta, profile=args.profile, nu=args.nu)
+
+    try:
+        if args.all:
+            plist = [params(case=c, L=L, thickness=t, axes_of="apical") for c in (1, 2, 3, 4)
+                     for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
+            plist.append(params(L=20.0, **lr.FIG519))
+        elif args.fig519:
+            plist = [params(**lr.FIG519)]
+        else:
+            plist = [params()]
+    except ParameterError as exc:
+        print(f"jaxmorph lung: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    print(f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile {args.profile}; "
+          f"writing to {out}")
+    records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
+                              transitions=args.all or args.transition)
+    print()
+    print(lr.format_table(records, tr))
+    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    return 1 if any(r["status"].startswith("failed") for r in records) else 0
+
+
+def _add_lung_parser(sub) -> None:
+    lp = sub.add_parser("lung", help="thesis ch. 5: lung-bud flux patterns and epithelial shell growth",
+                        description="Morphogen transport in the mesenchyme ROI around a lung-bud tip, the flux "
+                                    "pattern on the epithelium (single spot / ring / split), flux-driven growth "
+                                    "of the thick epithelial shell, and self-intersection detection.")
+    lp.add_argument("--case", type=int, default=1, choices=[1, 2, 3, 4],
+                    help="1 circular/circular, 2 circular epithelium in elliptical ROI, 3 elliptical in "
+                         "circular, 4 elliptical in elliptical (default 1)")
+    lp.add_argument("--L", type=float, default=20.0, help="basal tip to pleural surface, µm (thesis 10, 20, 30)")
+    lp.add_argument("--thickness", type=float, default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
+    lp.add_argument("--axes-of", default="apical", choices=["apical", "mid"],
+                    help="the surface the lumen axes describe (default apical: valid for every Φ)")
+    lp.add_argument("--all", action="store_true",
+                    help="cases 1-4 × L 10, 20, 30 × Φ 15, 5, the Fig. 5.19 geometry, and the L at which each "
+                         "flux pattern changes")
+    lp.add_argument("--fig519", action="store_true",
+                    help="the Fig. 5.19 geometry: midsurface axes 40 × 20 µm, Φ = 15 µm (self-intersects)")
+    lp.add_argument("--transition", action="store_true", help="also locate the L at which the pattern changes")
+    lp.add_argument("--beta", type=float, default=0.1, help="growth law λ = 1 + β q/k (default 0.1)")
+    lp.add_argument("--profile", default="uniform", choices=["uniform", "basal", "apical"],
+                    help="through-thickness weight of the growth (default uniform)")
+    lp.add_argument("--nu", type=float, default=0.45, help="Poisson ratio of the epithelium (default 0.45)")
+    lp.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
+    lp.add_argument("--out", default="out/lung", help="output folder (default out/lung)")
+    lp.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
+    lp.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    lp.set_defaults(func=_cmd_lung)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxmorph", description="Differentiable morphoelasticity in JAX")
     sub = p.add_subparsers(dest="command", required=True)
@@ -121,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--case", action="append", help="run only this case (repeatable)")
     v.set_defaults(func=_cmd_verify)
     _add_stomach_parsers(sub)
+    _add_lung_parser(sub)
     from inverse.cli import register as _add_inverse_parsers
 
     _add_inverse_parsers(sub)

@@ -1,0 +1,1 @@
+"""Lung-bud experiments of the thesis, chapter 5."""

@@ -1,0 +1,121 @@
+"""Classify the morphogen-flux pattern on the epithelial cap: single spot, ring or split spots.
+
+Measure (documented, thresholds exposed):
+
+* ``dip = 1 − q_tip / q_max`` over the cap (q the flux into the epithelium at the shell nodes,
+  q_tip at the pole). ``dip ≤ single_tol`` (default 1 %): the tip is the hot spot —
+  **single spot** ([GL18]: the tip extends).
+* otherwise the hot spot sits off the tip at latitude ψ*; along that latitude line the azimuthal
+  contrast ``(max − min) / max`` of q decides: ``≤ ring_tol`` (default 5 %) — **ring** (an annulus
+  of high flux, [GL18]: the tip flattens); larger — **split** spots (two hot spots, one at θ* and
+  its mirror image across the symmetry plane; [GL18]: the tip splits). ``axis`` says along which
+  cross-section axis the split spots lie (θ* = 0 or π: x, the major axis; π/2: y).
+
+The thresholds are resolution-aware only in that the ring contrast must exceed the mesh's own
+azimuthal noise (about 1 % at the coarse resolution for the axisymmetric case 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution, epithelium_mesh, match_nodes, roi_mesh
+
+__all__ = ["FluxPattern", "classify_flux", "SINGLE_TOL", "RING_TOL", "flux_on_shell", "transition_L"]
+
+SINGLE_TOL = 0.01
+RING_TOL = 0.05
+
+
+@dataclass
+class FluxPattern:
+    pattern: str  # "single spot" | "ring" | "split"
+    dip: float
+    azimuthal_contrast: float
+    q_tip: float
+    q_max: float
+    spot_latitude_deg: float  # angle of the hot spot from the tip, along the cap (0: at the tip)
+    spot_theta_deg: float  # azimuth of the hot spot (0: +x)
+    axis: str | None  # "x" | "y" | None: where split spots lie
+    q_mean: float  # mean flux over the epithelium (area-weighted nodal mean on the shell lattice)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def classify_flux(shell, q: np.ndarray, geom: LungGeometry, single_tol: float = SINGLE_TOL,
+                  ring_tol: float = RING_TOL) -> FluxPattern:
+    """Classify q (n_shell,) on the epithelium of ``shell`` (an :func:`epithelium_mesh`)."""
+    q = np.asarray(q, float)
+    P = np.asarray(shell.params)
+    ell, c = geom.tube_length, geom.cap
+    psi = np.clip((P[:, 1] - ell) / c, 0.0, np.pi / 2)
+    on_cap = P[:, 1] >= ell - 1e-9 * geom.s_max
+    pole = int(shell.node_sets["pole"][0])
+    cap_nodes = np.nonzero(on_cap)[0]
+    i = cap_nodes[int(np.argmax(q[cap_nodes]))]
+    q_tip, q_max = float(q[pole]), float(q[i])
+    dip = 1.0 - q_tip / q_max if q_max > 0 else 0.0
+    lat = float(np.degrees(np.pi / 2 - psi[i]))
+    if dip <= single_tol:
+        pattern, contrast, axis, lat, th = "single spot", 0.0, None, 0.0, 0.0
+    else:
+        ring = np.nonzero(np.isclose(P[:, 1], P[i, 1], rtol=0, atol=1e-9 * geom.s_max))[0]
+        contrast = float((q[ring].max() - q[ring].min()) / q[ring].max())
+        th = float(np.degrees(P[i, 0]))
+        if contrast <= ring_tol:
+            pattern, axis = "ring", None
+        else:
+            pattern = "split"
+            axis = "y" if abs(np.sin(P[i, 0])) > abs(np.cos(P[i, 0])) else "x"
+    # area-weighted mean over the P2 triangles (vertex-rule free: centroid value × area)
+    X = np.asarray(shell.points)
+    cells = np.asarray(shell.cells)
+    a = 0.5 * np.linalg.norm(np.cross(X[cells[:, 1]] - X[cells[:, 0]], X[cells[:, 2]] - X[cells[:, 0]]), axis=1)
+    qc = q[cells[:, 3:]].mean(axis=1)
+    return FluxPattern(pattern, float(dip), float(contrast), q_tip, q_max, lat,
+                       float(th) if pattern != "single spot" else 0.0, axis, float(np.sum(a * qc) / np.sum(a)))
+
+
+def flux_on_shell(geom: LungGeometry, res: LungResolution | str = "coarse", D: float = 1.0, k: float = 1.0):
+    """Transport only: (shell mesh, q at its nodes) for one geometry (numpy path, no mechanics)."""
+    from jaxmorph.transport import solve_diffusion
+
+    roi = roi_mesh(geom, res)
+    shell = epithelium_mesh(geom, res)
+    sol = solve_diffusion(roi, D, {"epithelium": 0.0}, {"pleura": k})
+    q = -sol.flux_density("epithelium", "P1")[match_nodes(shell, roi, geom)]
+    return shell, q
+
+
+def transition_L(geom: LungGeometry, res: LungResolution | str = "coarse", L_range=(5.0, 40.0), tol: float = 0.25,
+                 single_tol: float = SINGLE_TOL, ring_tol: float = RING_TOL) -> dict:
+    """The pleural distance L* below which the single hot spot gives way to a ring/split pattern:
+    bisection on ``dip(L) − single_tol`` between the ends of ``L_range`` (µm, to ``tol`` µm).
+    Returns {"L_star", "below", "above", "evaluations"}; L_star is None if the pattern does not
+    change over the range."""
+    evals = []
+
+    def dip(L):
+        shell, q = flux_on_shell(geom.replace(L=float(L)), res)
+        fp = classify_flux(shell, q, geom.replace(L=float(L)), single_tol, ring_tol)
+        evals.append({"L": float(L), "pattern": fp.pattern, "dip": fp.dip})
+        return fp
+
+    lo, hi = float(L_range[0]), float(L_range[1])
+    f_lo, f_hi = dip(lo), dip(hi)
+    if (f_lo.pattern == "single spot") == (f_hi.pattern == "single spot"):
+        return {"L_star": None, "below": f_lo.pattern, "above": f_hi.pattern, "evaluations": evals}
+    if f_lo.pattern == "single spot":  # single at small L, not at large: report as is
+        return {"L_star": None, "below": f_lo.pattern, "above": f_hi.pattern, "evaluations": evals}
+    below = f_lo.pattern  # the pattern just below L*, updated as the bracket shrinks
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        fm = dip(mid)
+        if fm.pattern == "single spot":
+            hi = mid
+        else:
+            lo, below = mid, fm.pattern
+    return {"L_star": 0.5 * (lo + hi), "below": below, "above": "single spot", "evaluations": evals}

@@ -1,0 +1,292 @@
+"""``jaxmorph lung``: run the lung-bud experiments, write fields, figures and the summary table.
+
+One run = (case, L, Φ): transport on the ROI, flux pattern, flux-driven growth of the epithelial
+shell, equilibrium, measures (tip extension, top-view aspect-ratio change, self-intersection).
+Each run writes ``<out>/<name>/result.json`` last (atomically); ``--resume`` skips runs whose
+result exists with the same inputs. The summary (``summary.json``/``summary.csv``) is rewritten
+atomically after every run, so a killed sweep loses at most the run in progress.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from jaxmorph.errors import ConvergenceError, MeshError
+from jaxmorph.scenarios.lung.geometry import LungGeometry
+from jaxmorph.scenarios.lung.model import LungModel, LungParams
+from jaxmorph.scenarios.lung.pattern import RING_TOL, SINGLE_TOL, classify_flux, flux_on_shell, transition_L
+
+__all__ = ["run_name", "run_one", "run_many", "format_table", "SUMMARY_COLUMNS", "FIG519"]
+
+#: thesis Fig. 5.19: cross-section axes 40 µm × 20 µm with Φ = 15 µm "converges but self-intersects";
+#: read here as the *midsurface* axes (see LungGeometry.axes_of), case 3 (elliptical in circular ROI)
+FIG519 = dict(case=3, thickness=15.0, lumen_elliptical=(20.0, 10.0), axes_of="mid")
+
+SUMMARY_COLUMNS = ["name", "case", "L_um", "thickness_um", "axes_of", "flux_pattern", "flux_dip", "azimuthal_contrast",
+                   "split_axis", "spot_angle_deg", "q_tip", "q_max", "tip_extension_um", "aspect_ratio_change",
+                   "self_intersection", "self_intersection_kinds", "max_stretch", "newton_iterations",
+                   "seconds_transport", "seconds_mechanics", "seconds", "transport_nodes", "shell_dofs", "status"]
+
+
+def run_name(geom: LungGeometry) -> str:
+    tag = "" if geom.axes_of == "apical" else "_mid"
+    return f"case{geom.case}_L{geom.L:g}_phi{geom.thickness:g}{tag}"
+
+
+def _write_vtu(path: Path, points, cells, point_data: dict, cell_data: dict | None = None, cell_type="triangle6"):
+    """Atomic VTU of one cell block (meshio)."""
+    import meshio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    m = meshio.Mesh(np.asarray(points, float), [(cell_type, np.asarray(cells))],
+                    point_data={k: np.asarray(v, float) for k, v in point_data.items()},
+                    cell_data={k: [np.asarray(v)] for k, v in (cell_data or {}).items()},
+                    field_data={"units:length:um": np.array([0, 0])})
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".vtu")
+    os.close(fd)
+    try:
+        m.write(tmp, file_format="vtu")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _shell_vtu(path: Path, prob, u, q, lam_nodes):
+    """Apical, mid and basal surfaces of the shell in one file (cell data ``surface`` = ζ)."""
+    n = prob.n_points
+    pts, disp, cells, zs = [], [], [], []
+    for k, z in enumerate((-1.0, 0.0, 1.0)):
+        X = np.asarray(prob.reference_surface(z))
+        x = np.asarray(prob.surface(u, z))
+        pts.append(X)
+        disp.append(x - X)
+        cells.append(np.asarray(prob.cells) + k * n)
+        zs.append(np.full(prob.n_cells, z))
+    _write_vtu(path, np.vstack(pts), np.vstack(cells),
+               {"displacement": np.vstack(disp), "flux": np.tile(q, 3), "growth_stretch": np.tile(lam_nodes, 3)},
+               {"surface": np.concatenate(zs)})
+
+
+def _reference_curves(shell, g: LungGeometry) -> list[np.ndarray]:
+    """Reference midsurface polylines for the figures: the x and y meridians (mirrored through
+    the pole) and the cap's base ring (mirrored)."""
+    P = np.asarray(shell.params)
+    X = np.asarray(shell.points)
+    flip = np.array([1.0, -1.0, 1.0])
+    curves = []
+    for th_a, th_b in ((0.0, np.pi), (np.pi / 2, np.pi / 2)):
+        a = np.nonzero(np.isclose(P[:, 0], th_a))[0]
+        b = np.nonzero(np.isclose(P[:, 0], th_b))[0]
+        pole = shell.node_sets["pole"]
+        A = X[np.concatenate([a[np.argsort(P[a, 1])], pole])]
+        B = X[b[np.argsort(-P[b, 1])]] * (flip if th_b == th_a else 1.0)
+        curves.append(np.vstack([A, B]))
+    ring = np.nonzero(np.isclose(P[:, 1], g.tube_length))[0]
+    ring = X[ring[np.argsort(P[ring, 0])]]
+    curves.append(np.vstack([ring, (ring * flip)[::-1]]))
+    return curves
+
+
+def _same_inputs(old: dict, inputs: dict) -> bool:
+    try:
+        return (json.loads(json.dumps(old["inputs"])) == json.loads(json.dumps(inputs))
+                and not str(old.get("status", "failed")).startswith("failed"))
+    except Exception:
+        return False
+
+
+def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> dict:
+    """One (case, L, Φ) run; returns its record (see :data:`SUMMARY_COLUMNS`)."""
+    from jaxmorph.io import atomic_write_json
+    from jaxmorph.metrics import SelfIntersectionWarning, shell_self_intersection, surfaces_self_intersection
+
+    g = params.geometry
+    name = run_name(g)
+    rec = {"name": name, "case": g.case, "L_um": g.L, "thickness_um": g.thickness, "axes_of": g.axes_of,
+           "inputs": params.to_dict(), "status": "ok"}
+    tic = time.perf_counter()
+    out = None if out_dir is None else Path(out_dir) / name
+
+    # transport (independent of the shell: runs even where the shell body is invalid)
+    t0 = time.perf_counter()
+    shell_mesh, q = flux_on_shell(g, params.resolution, params.D, params.k)
+    q = q / params.k  # report in units of the pleural production
+    fp = classify_flux(shell_mesh, q, g)
+    rec.update(flux_pattern=fp.pattern, flux_dip=fp.dip, azimuthal_contrast=fp.azimuthal_contrast,
+               split_axis=fp.axis, spot_angle_deg=fp.spot_latitude_deg, q_tip=fp.q_tip, q_max=fp.q_max,
+               q_mean=fp.q_mean, seconds_transport=time.perf_counter() - t0)
+    if out is not None:
+        basal = shell_mesh.surface_points(1.0)
+        _write_vtu(out / "flux.vtu", basal, shell_mesh.cells, {"flux": q})
+        if plot:
+            from jaxmorph.plot.lung import plot_flux_map
+
+            plot_flux_map(shell_mesh, q, out / "flux.png", f"{g.info.label}, L = {g.L:g} µm, Φ = {g.thickness:g} µm",
+                          g, fp)
+
+    # reference body: does the apical surface fold over itself before any growth? (Fig. 5.19)
+    P = np.asarray(shell_mesh.params)
+    ref_rep = surfaces_self_intersection(g.surface(P, -1.0), g.surface(P, 1.0), np.asarray(shell_mesh.cells),
+                                         mirror_planes=[(1, 0.0)], warn=False)
+    rec["apical_fold_ratio"] = g.apical_fold_ratio()
+    if ref_rep.intersects:
+        msg = (f"{name}: the reference shell already self-intersects ({ref_rep}); apical fold ratio "
+               f"Φ/2·κ_max = {g.apical_fold_ratio():.2f} ≥ 1: half the thickness exceeds the smallest radius "
+               f"of curvature of the midsurface")
+        warnings.warn(msg, SelfIntersectionWarning, stacklevel=2)
+        say(f"[lung] WARNING {msg}")
+        rec.update(self_intersection=True, self_intersection_kinds=ref_rep.n_pairs, intersection_state="reference",
+                   status="self-intersecting reference body: mechanics not run (det J0 <= 0 inside the shell)")
+        rec["seconds"] = time.perf_counter() - tic
+        if out is not None:
+            atomic_write_json(out / "result.json", rec)
+        return rec
+
+    # mechanics
+    t0 = time.perf_counter()
+    try:
+        model = LungModel(params)
+        rec.update(model.sizes())
+        prob, res = model.solve()
+    except (ConvergenceError, MeshError) as exc:
+        rec.update(status=f"failed: {exc}", seconds=time.perf_counter() - tic)
+        if out is not None:
+            atomic_write_json(out / "result.json", rec)
+        return rec
+    u = res.u_free
+    import jax.numpy as jnp
+
+    uj = jnp.asarray(u)
+    lam = np.asarray(prob.growth.stretches)
+    q_nodes = np.asarray(model.flux(params.D, params.k)) / params.reference_flux
+    lam_nodes = 1.0 + params.beta * q_nodes
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SelfIntersectionWarning)
+        rep = shell_self_intersection(prob, uj, mirror_planes=[(1, 0.0)], warn=False)
+    rec.update(tip_extension_um=float(model.tip_extension(uj)), aspect_ratio_change=float(model.aspect_change(uj)),
+               self_intersection=bool(rep.intersects), self_intersection_kinds=rep.n_pairs,
+               intersection_state="deformed", min_thickness_ratio=rep.min_thickness_ratio,
+               max_stretch=float(lam.max()), min_stretch=float(lam.min()),
+               newton_iterations=int(sum(s.iterations for s in res.steps)), energy=float(res.energy),
+               seconds_mechanics=time.perf_counter() - t0)
+    if rep.intersects:
+        msg = f"{name}: the deformed shell self-intersects ({rep})"
+        warnings.warn(msg, SelfIntersectionWarning, stacklevel=2)
+        say(f"[lung] WARNING {msg}")
+    if out is not None:
+        _shell_vtu(out / "shell.vtu", prob, uj, q_nodes, lam_nodes)
+        _write_vtu(out / "transport.vtu", model.roi.points, model.roi.cells,
+                   {"concentration": np.asarray(model.concentration(params.D, params.k))}, cell_type="tetra10")
+        if plot:
+            from jaxmorph.plot.lung import plot_shell
+
+            plot_shell(prob.reference_surface(0.0), prob.surface(uj, 0.0), prob.cells, lam_nodes, out / "shell.png",
+                       f"{g.info.label}, L = {g.L:g} µm, Φ = {g.thickness:g} µm, β = {params.beta:g}: tip "
+                       f"{rec['tip_extension_um']:+.2f} µm, aspect ratio {100 * rec['aspect_ratio_change']:+.1f} %",
+                       ref_curves=_reference_curves(model.shell_mesh, g))
+    rec["seconds"] = time.perf_counter() - tic
+    if out is not None:
+        atomic_write_json(out / "result.json", rec)
+    return rec
+
+
+def _cell(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, dict):
+        return ";".join(f"{k}={n}" for k, n in v.items() if n)
+    return v
+
+
+def summary_csv(records: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in records:
+        w.writerow({k: _cell(r.get(k)) for k in SUMMARY_COLUMNS})
+    return buf.getvalue()
+
+
+def format_table(records: list[dict], transitions: dict | None = None) -> str:
+    head = (f"{'run':<22} {'pattern':<12} {'dip%':>5} {'azim%':>6} {'tip µm':>7} {'ΔAR%':>6} {'self-int':>8} "
+            f"{'it':>3} {'s':>6}")
+    lines = [head, "-" * len(head)]
+    for r in records:
+        tip = r.get("tip_extension_um")
+        ar = r.get("aspect_ratio_change")
+        it = r.get("newton_iterations")
+        lines.append(f"{r['name']:<22} {r.get('flux_pattern', '?'):<12} {100 * r.get('flux_dip', float('nan')):>5.1f} "
+                     f"{100 * r.get('azimuthal_contrast', float('nan')):>6.1f} "
+                     f"{'-' if tip is None else f'{tip:+.2f}':>7} {'-' if ar is None else f'{100 * ar:+.2f}':>6} "
+                     f"{'YES' if r.get('self_intersection') else 'no':>8} {'-' if it is None else it:>3} "
+                     f"{r.get('seconds', float('nan')):>6.1f}")
+        if r.get("status") != "ok":
+            lines.append(f"{'':<22} {r['status'][:100]}")
+    if transitions:
+        lines.append("")
+        lines.append("pattern change with L (dip > 1 % below L*):")
+        for key, tr in transitions.items():
+            Ls = "no change in range" if tr["L_star"] is None else f"L* = {tr['L_star']:.2f} µm"
+            lines.append(f"  {key}: {Ls}; below: {tr['below']}, above: {tr['above']}")
+    return "\n".join(lines)
+
+
+def write_summary(out_dir: Path, records: list[dict], transitions: dict | None = None) -> None:
+    from jaxmorph.io import atomic_write_json, atomic_write_text
+
+    atomic_write_json(Path(out_dir) / "summary.json",
+                      dict(single_tol=SINGLE_TOL, ring_tol=RING_TOL, records=records, transitions=transitions or {}))
+    atomic_write_text(Path(out_dir) / "summary.csv", summary_csv(records))
+
+
+def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, plot: bool = True, say=print,
+             transitions: bool = False) -> tuple[list[dict], dict]:
+    """Run several (case, L, Φ) combinations; summary after each. With ``transitions``, also the
+    pleural distance L* at which each case's flux pattern changes (transport only, bisection)."""
+    out_dir = Path(out_dir)
+    records = []
+    for i, p in enumerate(param_list):
+        name = run_name(p.geometry)
+        f = out_dir / name / "result.json"
+        if resume and f.exists():
+            try:
+                old = json.loads(f.read_text())
+            except json.JSONDecodeError:
+                old = None
+            if old is not None and _same_inputs(old, p.to_dict()):
+                say(f"[lung] {i + 1}/{len(param_list)} {name}: done already (resume)")
+                records.append(old)
+                continue
+        say(f"[lung] {i + 1}/{len(param_list)} {name} ...")
+        rec = run_one(p, out_dir, plot=plot, say=say)
+        tip = rec.get("tip_extension_um")
+        say(f"[lung]   {rec['flux_pattern']}, tip {'-' if tip is None else f'{tip:+.2f} µm'}, "
+            f"self-intersection {'YES' if rec.get('self_intersection') else 'no'}, {rec['seconds']:.1f} s"
+            + ("" if rec["status"] == "ok" else f" ({rec['status'][:80]})"))
+        records.append(rec)
+        write_summary(out_dir, records)
+    tr = {}
+    if transitions:
+        seen = set()
+        for p in param_list:
+            g = p.geometry
+            key = f"case{g.case}_phi{g.thickness:g}{'' if g.axes_of == 'apical' else '_mid'}"
+            if key in seen:
+                continue
+            seen.add(key)
+            say(f"[lung] pattern transition in L for {key} (transport only) ...")
+            tr[key] = transition_L(g, p.resolution)
+        write_summary(out_dir, records, tr)
+    return records, tr
