@@ -18,8 +18,6 @@ is done; ``--resume`` reuses the parts already in the file):
 from __future__ import annotations
 
 import argparse
-import json
-import resource
 import sys
 import time
 from pathlib import Path
@@ -28,8 +26,8 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "stomach.json"
 
 
-def rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+sys.path.insert(0, str(HERE))
+from common import rss_mib  # noqa: E402
 
 
 def convergence(levels=("level1", "level2", "level3"), scenario="fig4.22") -> dict:
@@ -106,28 +104,11 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(HERE.parent))
     import jaxmorph  # noqa: F401
     from jaxmorph.cli import _enable_compilation_cache
-    from jaxmorph.io import atomic_write_json
-    from jaxmorph.io.records import environment
+    from common import run_parts
 
     _enable_compilation_cache()
-    out = Path(args.out)
-    data = json.loads(out.read_text()) if (args.resume and out.exists()) else {}
-    data["environment"] = environment()
-    parts = args.part or ["convergence", "scenarios", "stomach2d"]
-    for part in parts:
-        if args.resume and part in data:
-            print(f"[bench] {part}: kept from {out}")
-            continue
-        t0 = time.perf_counter()
-        if part == "convergence":
-            data[part] = convergence()
-        elif part == "scenarios":
-            data[part] = scenarios(args.resolution)
-        else:
-            data[part] = stomach2d()
-        data[part]["wall_seconds"] = time.perf_counter() - t0
-        atomic_write_json(out, data)
-        print(f"[bench] {part} done in {data[part]['wall_seconds']:.0f} s -> {out}", flush=True)
+    fns = {"convergence": convergence, "scenarios": lambda: scenarios(args.resolution), "stomach2d": stomach2d}
+    run_parts(Path(args.out), {k: fns[k] for k in (args.part or list(fns))}, args.resume)
     return 0
 
 

@@ -124,6 +124,35 @@ def main():
         parts.append(f"### Stomach: the thirteen scenarios ({d['scenarios']['resolution']} resolution)\n\n" + table(
             ["fig", "λR, λh, λz", "angle °", "endoderm L/R", "mesoderm L/R", "model", "thesis", "agrees",
              "Newton its", "s"], rows))
+    d = load("lung.json")
+    if d and "cases" in d:
+        c = d["cases"]
+
+        def pct(v):
+            return None if v is None else f"{100 * v:+.2f}"
+
+        rows = [[r["name"], r.get("flux_pattern"), r.get("split_axis") or "–", f"{100 * r['flux_dip']:.1f}",
+                 f"{100 * r['azimuthal_contrast']:.1f}", r.get("tip_extension_um"), pct(r.get("aspect_ratio_change")),
+                 "YES" if r.get("self_intersection") else "no", r.get("newton_iterations"), r.get("transport_nodes"),
+                 r.get("shell_dofs"), r.get("seconds_transport"), r.get("seconds_mechanics"), r.get("seconds")]
+                for r in c["rows"]]
+        parts.append(f"### Lung bud: every case ({c['resolution']} meshes; `jaxmorph lung --all`)\n\n" + table(
+            ["run", "flux pattern", "split along", "dip %", "azimuthal contrast %", "tip extension µm",
+             "aspect-ratio change %", "self-intersection", "Newton its", "transport nodes (tet10)", "shell DOFs",
+             "transport s", "mechanics s", "total s"], rows) + "\n\n" + env_line(d))
+        rows = [[k, t.get("L_star"), t.get("below"), t.get("above")] for k, t in c["transitions"].items()]
+        parts.append("### Lung bud: the pleural distance L* where the single hot spot splits\n\n" + table(
+            ["case, Φ", "L* µm (dip > 1 % below)", "pattern below L*", "above"], rows))
+    if d and "convergence" in d:
+        rows = [[r["case"], r["level"], r["transport_nodes"], r["shell_dofs"], r["pattern_L10"], f"{100 * r['dip_L10']:.2f}",
+                 f"{100 * r['contrast_L10']:.2f}", r["L_star"], r["tip_extension_L20"],
+                 None if r["aspect_change_L20"] is None else f"{100 * r['aspect_change_L20']:+.3f}",
+                 r["newton_iterations"], r["seconds_transport"], r["seconds_run_L20"], r["peak_rss_mib"]]
+                for r in d["convergence"]["rows"]]
+        parts.append("### Lung bud: mesh convergence (Φ = 15 µm)\n\n" + table(
+            ["case", "mesh", "transport nodes", "shell DOFs", "pattern at L = 10", "dip % (L = 10)",
+             "azimuthal contrast % (L = 10)", "L* µm", "tip extension µm (L = 20)", "aspect change % (L = 20)",
+             "Newton its", "transport s (L = 10)", "run s (L = 20)", "peak MiB"], rows))
     text = (HERE / "README.md").read_text()
     i, j = text.index(START) + len(START), text.index(END)
     (HERE / "README.md").write_text(text[:i] + "\n\n" + "\n\n".join(parts) + "\n\n" + text[j:])

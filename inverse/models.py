@@ -123,7 +123,47 @@ class Stomach3DForward:
         return out
 
 
-MODELS = {"bilayer2d": Bilayer2D, "stomach3d": Stomach3DForward}
+class LungForward:
+    """The lung-bud chain of :mod:`jaxmorph.scenarios.lung` (transport → flux → growth → thick
+    shell), differentiable in θ ⊂ (beta, k, D): the growth-law coefficient, the pleural production
+    and the mesenchyme's diffusivity. Metrics: tip extension (µm), relative change of the top-view
+    aspect ratio, and the flux at the tip (in units of k)."""
+
+    PARAMS = ("beta", "k", "D")
+
+    def __init__(self, names=("beta",), params=None, opts: NewtonOptions = NewtonOptions()):
+        from jaxmorph.scenarios.lung.model import LungModel, LungParams
+
+        names = tuple(names)
+        bad = [n for n in names if n not in self.PARAMS]
+        if bad or len(set(names)) != len(names):
+            raise ParameterError(f"lung parameters must be distinct names among {self.PARAMS}, got {names}")
+        self.param_names = names
+        self.model = LungModel(params or LungParams())
+        self.opts = opts
+
+    @property
+    def mesh(self):
+        return self.model.roi
+
+    def theta_dict(self, theta):
+        th = self.model.theta()
+        for i, n in enumerate(self.param_names):
+            th[n] = jnp.asarray(theta, jnp.float64)[i]
+        return th
+
+    def problem(self, theta):
+        return self.model.problem(self.theta_dict(theta))
+
+    def metrics(self, theta) -> dict:
+        th = self.theta_dict(theta)
+        u, ok = equilibrium_with_status(self.model.problem(th), opts=self.opts, steps=self.model.params.steps)
+        q = self.model.flux(th["D"], th["k"])
+        return dict(tip_extension=self.model.tip_extension(u), aspect_change=self.model.aspect_change(u),
+                    tip_flux=q[self.model.pole] / th["k"], ok=ok)
+
+
+MODELS = {"bilayer2d": Bilayer2D, "stomach3d": Stomach3DForward, "lung": LungForward}
 
 
 def make_model(name: str, names=None, **kw):

@@ -138,9 +138,16 @@ def test_growth_solve_gradients_through_transport_and_shell(tiny_model):
 
 
 def test_axisymmetric_case_keeps_its_aspect_ratio_and_thin_shells_change_it_more(tiny_model):
+    from jaxmorph.metrics import shell_self_intersection
+
     prob, res = tiny_model.solve()
     u = jnp.asarray(res.u_free)
     assert abs(float(tiny_model.aspect_change(u))) < 1e-3
+    # the half model stays on its side of the symmetry plane (the tip node included) and is clean
+    for z in (-1.0, 0.0, 1.0):
+        assert float(jnp.min(prob.surface(u, z)[:, 1])) > -1e-12
+    assert float(prob.surface(u, 0.0)[tiny_model.pole, 1]) == 0.0
+    assert not shell_self_intersection(prob, u, mirror_planes=[(1, 0.0)], warn=False).intersects
     changes = {}
     for phi in (15.0, 5.0):
         mdl = LungModel(LungParams(geometry=LungGeometry(case=3, L=20.0, thickness=phi), resolution=TINY))
@@ -176,3 +183,17 @@ def test_lung_cli_writes_outputs_and_resumes(tmp_path, capsys):
     assert summary["records"][0]["self_intersection"] is True
     assert (out / "case3_L20_phi15_mid" / "flux.vtu").exists()
     assert "YES" in capsys.readouterr().out
+
+
+def test_inverse_sensitivity_through_the_lung_chain():
+    from inverse.models import make_model
+    from inverse.sensitivity import sensitivity_matrix
+
+    model = make_model("lung", names=("beta", "D"),
+                       params=LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY))
+    s = sensitivity_matrix(model, np.array([0.1, 1.0]), fd_check=0)
+    J = np.asarray(s["jacobian"])
+    i_tip = s["metrics"].index("tip_extension")
+    assert J[i_tip, 0] > 0  # more growth, longer tip
+    assert np.allclose(J[:, 1], 0.0, atol=1e-8)  # no dependence on a uniform diffusivity
+    assert np.allclose(s["fd_check"]["fd"], s["fd_check"]["implicit"], rtol=1e-5, atol=1e-9)

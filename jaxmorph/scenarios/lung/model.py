@@ -22,8 +22,8 @@ transport solve, the flux projection and the shell equilibrium):
 4. mechanics: the thick shell (P2 quadratic-director, compressible neo-Hookean, E = 1 kPa,
    ν = 0.45 assumed) with the half-domain conditions of Fig. 5.9: the cut edges (y = 0) are
    symmetry planes (no normal displacement, no rotation), the tubule's base (z = 0) cannot move
-   along z, everything else is traction free; the tip's x displacement is fixed (zero by
-   symmetry) to remove the remaining rigid translation.
+   along z, everything else is traction free; the tip (on the symmetry plane) is held in it, and
+   its x displacement is fixed (zero by symmetry) to remove the remaining rigid translation.
 """
 
 from __future__ import annotations
@@ -174,8 +174,9 @@ class LungModel:
         self.projection = _flux_projection(self.roi, "epithelium", self.partner)
         self.pole = int(self.shell_mesh.node_sets["pole"][0])
         mat = NeoHookean.from_E_nu(params.E, params.nu)
-        bcs = [symmetry_plane("symmetry0", 1), symmetry_plane("symmetry1", 1), symmetry_plane("base", 2),
-               fix("pole", orders=0, components=0)]
+        # the pole lies on the symmetry plane (whatever θ its parameters carry): constrain it too
+        bcs = [symmetry_plane("symmetry0", 1), symmetry_plane("symmetry1", 1), symmetry_plane("pole", 1),
+               symmetry_plane("base", 2), fix("pole", orders=0, components=0)]
         self.base_problem = shell_problem(self.shell_mesh, mat, bcs, order=params.order)
         zeta = np.asarray(self.base_problem.zeta)
         w = {"uniform": np.ones_like(zeta), "basal": 0.5 * (1 + zeta), "apical": 0.5 * (1 - zeta)}[params.profile]
