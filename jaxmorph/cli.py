@@ -121,10 +121,18 @@ def _cmd_lung(args) -> int:
     from jaxmorph.scenarios.lung import run as lr
 
     def params(**geo):
-        g = LungGeometry(**{**dict(case=args.case, L=args.L, thickness=args.thickness, axes_of=args.axes_of), **geo})
+        base = dict(case=args.case, L=args.L, thickness=args.thickness, axes_of=args.axes_of,
+                    tube_length=args.tube_length, area_ratio=args.area_ratio, roi_aspect=args.roi_aspect)
+        if args.lumen_axes is not None:
+            base["lumen_elliptical"] = args.lumen_axes
+        g = LungGeometry(**{**base, **geo})
         return LungParams(geometry=g, resolution=args.resolution, beta=args.beta, profile=args.profile, nu=args.nu)
 
     try:
+        if args.lumen_axes is not None:
+            args.lumen_axes = tuple(float(v) for v in args.lumen_axes.split(","))
+            if len(args.lumen_axes) != 2:
+                raise ParameterError(f"--lumen-axes needs two semi-axes A,B, got {args.lumen_axes}")
         if args.all:
             plist = [params(case=c, L=L, thickness=t, axes_of="apical") for c in (1, 2, 3, 4)
                      for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
@@ -133,7 +141,7 @@ def _cmd_lung(args) -> int:
             plist = [params(**lr.FIG519)]
         else:
             plist = [params()]
-    except ParameterError as exc:
+    except (ParameterError, ValueError) as exc:
         print(f"jaxmorph lung: error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)
@@ -159,6 +167,12 @@ def _add_lung_parser(sub) -> None:
     lp.add_argument("--thickness", type=float, default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
     lp.add_argument("--axes-of", default="apical", choices=["apical", "mid"],
                     help="the surface the lumen axes describe (default apical: valid for every Φ)")
+    lp.add_argument("--lumen-axes", default=None, metavar="A,B",
+                    help="semi-axes of the elliptical lumen, µm (default 20,10; the circular lumen has the same area)")
+    lp.add_argument("--tube-length", type=float, default=30.0, help="straight part of the tubule, µm (default 30)")
+    lp.add_argument("--area-ratio", type=float, default=4.0,
+                    help="ROI cross-section area / area inside the basal cross-section (default 4)")
+    lp.add_argument("--roi-aspect", type=float, default=2.0, help="aspect ratio of an elliptical ROI (default 2)")
     lp.add_argument("--all", action="store_true",
                     help="cases 1-4 × L 10, 20, 30 × Φ 15, 5, the Fig. 5.19 geometry, and the L at which each "
                          "flux pattern changes")

@@ -27,26 +27,35 @@ def _sorted_polys(P2d: np.ndarray, depth: np.ndarray, tris: np.ndarray, values: 
     return P2d[sub[order]], val[order]
 
 
-def plot_flux_map(shell, q: np.ndarray, path, title: str = "", geometry=None, pattern=None):
-    """Top view of the flux q (n_shell,) into the epithelium's cap (mirrored), and q along the x
-    and y meridians against the angle from the tip."""
+def plot_flux_map(shell, q: np.ndarray, path, title: str = "", geometry=None, pattern=None,
+                  cap_angle: float = 60.0):
+    """Top view of the flux q (n_shell,) into the epithelium's cap within ``cap_angle`` degrees of
+    the tip (mirrored; colour limits over that region, so that a few-percent ring or split shows),
+    and q along the x and y meridians against the angle from the tip."""
     m = _mpl()
     fig = m["Figure"](figsize=(11.5, 4.4))
     fig.subplots_adjust(wspace=0.5)
     ax, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     basal = np.asarray(shell.points) + 0.5 * np.asarray(shell.thickness)[:, None] * np.asarray(shell.normals)
     cells = np.asarray(shell.cells)
+    if geometry is not None:
+        prm = np.asarray(shell.params)
+        ang = np.degrees(np.pi / 2 - np.clip((prm[:, 1] - geometry.tube_length) / geometry.cap, 0, np.pi / 2))
+        near = (ang <= cap_angle) & (prm[:, 1] >= geometry.tube_length)
+        cells = cells[near[cells].all(axis=1)]
+    shown = np.unique(cells)
     P, C, V = _mirror(basal, cells, np.asarray(q))
     polys, val = _sorted_polys(P[:, :2], P[:, 2], C, V)
     pc = m["PolyCollection"](polys, array=val, cmap="magma_r", edgecolors="face", linewidths=0.2)
-    pc.set_clim(np.nanmin(q), np.nanmax(q))
+    pc.set_clim(np.nanmin(np.asarray(q)[shown]), np.nanmax(np.asarray(q)[shown]))
     ax.add_collection(pc)
-    ax.set_xlim(P[:, 0].min() * 1.05, P[:, 0].max() * 1.05)
-    ax.set_ylim(P[:, 1].min() * 1.05, P[:, 1].max() * 1.05)
+    Ps = P[np.unique(C)]
+    ax.set_xlim(Ps[:, 0].min() * 1.05, Ps[:, 0].max() * 1.05)
+    ax.set_ylim(Ps[:, 1].min() * 1.05, Ps[:, 1].max() * 1.05)
     ax.set_aspect("equal")
     ax.set_xlabel("x (µm)")
     ax.set_ylabel("y (µm)")
-    ax.set_title("flux into the epithelium, top view")
+    ax.set_title(f"flux into the epithelium\ntop view, ≤ {cap_angle:g}° from the tip", fontsize=10)
     fig.colorbar(pc, ax=ax, label="q / k")
     if geometry is not None:
         prm = np.asarray(shell.params)

@@ -1,0 +1,106 @@
+"""Lung-bud experiments (thesis chapter 5): every case, timings, mesh sizes and mesh convergence.
+
+    python benchmarks/bench_lung.py                          # -> benchmarks/results/lung.json
+    python benchmarks/bench_lung.py --part convergence
+    python benchmarks/bench_lung.py --work out/lung --resume # reuse runs `jaxmorph lung --all --out out/lung` finished
+
+Parts (each written into the JSON atomically when it finishes; ``--resume`` keeps parts already there):
+
+* ``cases``: cases 1–4 × L = 10, 20, 30 µm × Φ = 15, 5 µm and the Fig. 5.19 geometry at
+  ``--resolution`` (default coarse), exactly as ``jaxmorph lung --all`` (same code path: its
+  ``run_many``), with the L at which each flux pattern changes. Timings are per run, from the run
+  records (transport, mechanics, total).
+* ``convergence``: the flux measures (dip and azimuthal contrast at L = 10 µm, the transition L*)
+  and the tip extension / aspect-ratio change at L = 20 µm (Φ = 15 and 5 µm) on coarse, medium
+  and fine meshes, for case 1 and case 4.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results" / "lung.json"
+
+
+sys.path.insert(0, str(HERE))
+from common import rss_mib  # noqa: E402
+
+
+def cases(resolution: str, work: Path, resume: bool) -> dict:
+    from jaxmorph.scenarios.lung import run as lr
+    from jaxmorph.scenarios.lung.geometry import LungGeometry
+    from jaxmorph.scenarios.lung.model import LungParams
+
+    def params(**geo):
+        return LungParams(geometry=LungGeometry(**geo), resolution=resolution)
+
+    plist = [params(case=c, L=L, thickness=t) for c in (1, 2, 3, 4) for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
+    plist.append(params(L=20.0, **lr.FIG519))
+    records, tr = lr.run_many(plist, work, resume=resume, plot=False, transitions=True)
+    keep = [k for k in lr.SUMMARY_COLUMNS] + ["q_mean", "apical_fold_ratio", "min_thickness_ratio", "shell_nodes",
+                                               "transport_cells"]
+    rows = [{k: r.get(k) for k in keep} for r in records]
+    return dict(resolution=resolution, rows=rows, transitions=tr, peak_rss_mib=rss_mib())
+
+
+def convergence(levels=("coarse", "medium", "fine"), case_list=(1, 4)) -> dict:
+    from jaxmorph.scenarios.lung import run as lr
+    from jaxmorph.scenarios.lung.geometry import LungGeometry
+    from jaxmorph.scenarios.lung.model import LungParams
+    from jaxmorph.scenarios.lung.pattern import classify_flux, flux_on_shell, transition_L
+
+    rows = []
+    for case in case_list:
+        for lev in levels:
+            g10 = LungGeometry(case=case, L=10.0)
+            t0 = time.perf_counter()
+            shell, q = flux_on_shell(g10, lev)
+            fp = classify_flux(shell, q, g10)
+            t_flux = time.perf_counter() - t0
+            tr = transition_L(LungGeometry(case=case), lev)
+            rec = lr.run_one(LungParams(geometry=LungGeometry(case=case, L=20.0), resolution=lev), None, plot=False)
+            thin = lr.run_one(LungParams(geometry=LungGeometry(case=case, L=20.0, thickness=5.0), resolution=lev),
+                              None, plot=False)
+            rows.append(dict(case=case, level=lev, pattern_L10=fp.pattern, dip_L10=fp.dip,
+                             contrast_L10=fp.azimuthal_contrast, L_star=tr["L_star"], below=tr["below"],
+                             tip_extension_L20=rec.get("tip_extension_um"),
+                             aspect_change_L20=rec.get("aspect_ratio_change"),
+                             aspect_change_L20_phi5=thin.get("aspect_ratio_change"),
+                             self_intersection_L20=rec.get("self_intersection") or thin.get("self_intersection"),
+                             transport_nodes=rec.get("transport_nodes"),
+                             shell_dofs=rec.get("shell_dofs"), seconds_transport=t_flux,
+                             seconds_run_L20=rec.get("seconds"), newton_iterations=rec.get("newton_iterations"),
+                             peak_rss_mib=rss_mib()))
+            print(f"[bench] case {case} {lev}: L10 {fp.pattern} dip {fp.dip:.4f}, L* {tr['L_star']}, "
+                  f"tip {rec.get('tip_extension_um')}, {rec.get('seconds'):.1f} s", flush=True)
+    return dict(rows=rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--part", action="append", choices=["cases", "convergence"])
+    ap.add_argument("--resolution", default="coarse")
+    ap.add_argument("--work", default=None, help="run folder for the cases (default: a temporary one)")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args(argv)
+
+    sys.path.insert(0, str(HERE))
+    import jaxmorph  # noqa: F401
+    from common import run_parts
+    from jaxmorph.cli import _enable_compilation_cache
+
+    _enable_compilation_cache()
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="jaxmorph_lung_"))
+    fns = {"cases": lambda: cases(args.resolution, work, args.resume), "convergence": convergence}
+    run_parts(Path(args.out), {k: fns[k] for k in (args.part or list(fns))}, args.resume, always=("cases",))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
