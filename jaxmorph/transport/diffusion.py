@@ -45,6 +45,7 @@ __all__ = [
     "neumann_load",
     "boundary_mass",
     "flux_projection",
+    "spd_solver",
     "DiffusionSolution",
     "solve_diffusion",
     "DiffusionOperator",
@@ -157,6 +158,29 @@ def element_stiffness(mesh: Mesh, degree: int | None = None) -> np.ndarray:
     """Unit-diffusivity element matrices ``∫ ∇N_a·∇N_b dV``, (E, k, k)."""
     geo = element_geometry(mesh, degree)
     return np.einsum("eq,eqad,eqbd->eab", geo.wdet, geo.dNdX, geo.dNdX)
+
+
+def spd_solver(K: sp.spmatrix) -> Callable[[np.ndarray], np.ndarray]:
+    """Factorise a symmetric positive definite sparse matrix once with the engine's default host
+    solver (MKL Pardiso where installed, else SuperLU; see :mod:`jaxmorph.solve.linear`) and
+    return ``b -> K⁻¹ b``. Pardiso's Cholesky is 10-40x faster than SuperLU on 3D P2 stiffnesses."""
+    from jaxmorph.solve.linear import SparsePattern, make_backend
+
+    K = sp.csr_matrix(K)
+    K.sum_duplicates()
+    K.sort_indices()
+    backend = make_backend(None, SparsePattern(K.shape[0], K.indptr, K.indices))
+    data = K.data.astype(np.float64)
+    backend.factorize(data)
+
+    def solve(b):
+        x = backend.solve(data, np.asarray(b, np.float64))
+        if not np.all(np.isfinite(x)):
+            raise ParameterError(f"diffusion: the stiffness could not be solved ({backend.last_error}); is every "
+                                 f"connected part of the mesh touching a Dirichlet boundary?")
+        return np.asarray(x, np.float64)
+
+    return solve
 
 
 def _coo(cells: np.ndarray, Ke: np.ndarray, n: int) -> sp.csr_matrix:
@@ -380,9 +404,8 @@ def solve_diffusion(mesh: Mesh, D=1.0, dirichlet=None, neumann: Mapping[str, Val
     c = np.zeros(mesh.n_points)
     c[nodes] = g
     if free.size:
-        Kff = K[free][:, free].tocsc()
         rhs = f[free] - K[free][:, nodes] @ g
-        c[free] = spla.splu(Kff).solve(rhs)
+        c[free] = spd_solver(K[free][:, free])(rhs)
     reaction = K @ c - f
     reaction[free] = 0.0
     return DiffusionSolution(mesh=mesh, c=c, K=K, f=f, dirichlet_nodes=nodes, reaction=reaction, D=Dc,
@@ -442,7 +465,7 @@ class DiffusionOperator(eqx.Module):
         def host_solve(Dv, b, cells, Ke, free):
             Dv, b, fr = np.asarray(Dv), np.asarray(b), np.asarray(free)
             K = _coo(np.asarray(cells), Dv[:, None, None] * np.asarray(Ke), n)
-            return spla.splu(K[fr][:, fr].tocsc()).solve(b).astype(np.float64)
+            return spd_solver(K[fr][:, fr])(b)
 
         ops = (jax.lax.stop_gradient(D), self.cells, jax.lax.stop_gradient(self.Ke), self.free)
 
