@@ -147,12 +147,13 @@ def main():
         rows = [[r["case"], r["level"], r["transport_nodes"], r["shell_dofs"], r["pattern_L10"], f"{100 * r['dip_L10']:.2f}",
                  f"{100 * r['contrast_L10']:.2f}", r["L_star"], r["tip_extension_L20"],
                  None if r["aspect_change_L20"] is None else f"{100 * r['aspect_change_L20']:+.3f}",
-                 r["newton_iterations"], r["seconds_transport"], r["seconds_run_L20"], r["peak_rss_mib"]]
+                 None if r.get("aspect_change_L20_phi5") is None else f"{100 * r['aspect_change_L20_phi5']:+.3f}",
+                 "YES" if r.get("self_intersection_L20") else "no", r["newton_iterations"], r["seconds_transport"], r["seconds_run_L20"], r["peak_rss_mib"]]
                 for r in d["convergence"]["rows"]]
-        parts.append("### Lung bud: mesh convergence (Φ = 15 µm)\n\n" + table(
+        parts.append("### Lung bud: mesh convergence (Φ = 15 µm unless noted)\n\n" + table(
             ["case", "mesh", "transport nodes", "shell DOFs", "pattern at L = 10", "dip % (L = 10)",
              "azimuthal contrast % (L = 10)", "L* µm", "tip extension µm (L = 20)", "aspect change % (L = 20)",
-             "Newton its", "transport s (L = 10)", "run s (L = 20)", "peak MiB"], rows))
+             "aspect change % (L = 20, Φ = 5)", "self-intersection", "Newton its", "transport s (L = 10)", "run s (L = 20)", "peak MiB"], rows))
     text = (HERE / "README.md").read_text()
     i, j = text.index(START) + len(START), text.index(END)
     (HERE / "README.md").write_text(text[:i] + "\n\n" + "\n\n".join(parts) + "\n\n" + text[j:])
