@@ -54,7 +54,8 @@ def main():
                            max_rel_error=float(err.max()), within_2_percent=bool(err.max() <= 0.02),
                            target_dofs=int(fine.mesh.n_points * 3), fit_dofs=int(coarse.mesh.n_points * 3),
                            target_points=int(len(target)), loss=rep["best"]["loss"],
-                           steps=len(rep["best"]["loss_history"]) - 1, solver_calls=rep["total_solver_calls"],
+                           steps=len(rep["best"]["loss_history"]) - 1, stop=rep["best"]["stop"],
+                           loss_history=rep["best"]["loss_history"], solver_calls=rep["total_solver_calls"],
                            seconds=rep["total_seconds"],
                            singular_values=rep["identifiability"]["singular_values"])
     print(out["recovery"], flush=True)
@@ -66,7 +67,8 @@ def main():
     out["width_ratios"] = dict(targets={t.metric: t.value for t in targets},
                                fitted={k: m[k] for k in ("endoderm_ratio", "mesoderm_ratio", "bending_angle")},
                                max_abs_error=float(max(abs(m[t.metric] - t.value) for t in targets)),
-                               lambda_fit=rep["best"]["stretches"]["left"], solver_calls=rep["total_solver_calls"],
+                               lambda_fit=rep["best"]["stretches"]["left"], stop=rep["best"]["stop"],
+                               steps=len(rep["best"]["loss_history"]) - 1, solver_calls=rep["total_solver_calls"],
                                seconds=rep["total_seconds"], identifiability=rep["identifiability"])
     print(out["width_ratios"], flush=True)
     atomic_write_json(HERE / "results" / "fit.json", out)

@@ -95,7 +95,12 @@ def _identifiability(J: np.ndarray, names: Sequence[str]) -> dict:
     return out
 
 
-def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_step=0.15):
+def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_step=0.15, ftol=1e-6,
+                  xtol=1e-7):
+    """Levenberg-damped Gauss–Newton on ½‖r(z)‖². Stops at ``loss ≤ tol``, after two accepted
+    steps in a row that lower the loss by less than ``ftol`` (relative) — the misfit's floor, e.g.
+    a mesh mismatch between target and model — or a step shorter than ``xtol`` (in z, log λ), or
+    when no damping gives a decrease. Returns (z, loss, reason)."""
     jac = jax.jit(jax.jacfwd(r))
     rf = jax.jit(r)
     z = jnp.asarray(z0)
@@ -103,8 +108,10 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_s
     loss = 0.5 * float(res @ res)
     history.append(loss)
     mu = mu0
+    reason, flat = "max_steps", 0
     for _ in range(max_steps):
         if loss <= tol:
+            reason = "tol"
             break
         J = np.asarray(jac(z))
         g = J.T @ np.asarray(res)
@@ -125,6 +132,7 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_s
             rn = rf(zn)
             ln = 0.5 * float(rn @ rn) if bool(jnp.all(jnp.isfinite(rn))) else np.inf
             if ln < loss:
+                flat = flat + 1 if loss - ln <= ftol * loss else 0
                 z, res, loss, mu = zn, rn, ln, max(mu / 3, 1e-9)
                 accepted = True
                 break
@@ -132,9 +140,16 @@ def _gauss_newton(r, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_s
         history.append(loss)
         if progress:
             progress(f"[fit]   step {len(history) - 1}: loss {loss:.3e} (damping {mu:.1e})")
-        if not accepted or np.linalg.norm(step) < 1e-12:
+        if not accepted:
+            reason = "no decrease"
             break
-    return z, loss
+        if np.linalg.norm(step) < xtol:
+            reason = "xtol"
+            break
+        if flat >= 2:
+            reason = "ftol"
+            break
+    return z, loss, reason
 
 
 def _optax(r, z0, method, max_steps, tol, history, lr):
@@ -182,12 +197,13 @@ def _optax(r, z0, method, max_steps, tol, history, lr):
 
 def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[dict] | None = None,
         method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-14, lr: float = 0.02,
-        group: str = "left", progress=print) -> dict:
+        group: str = "left", progress=print, ftol: float = 1e-6) -> dict:
     """Fit ``params`` of ``model`` minimising ½‖r‖², ``(r, ok) = residual_fn(theta)`` (see
     :func:`metric_residual`, :func:`shape_residual`).
 
-    ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. Returns the
-    report of the best start plus every start's summary.
+    ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. ``ftol``:
+    Gauss–Newton stops after two steps in a row that lower the loss by less than this fraction.
+    Returns the report of the best start plus every start's summary (``stop``: why it stopped).
     """
     if method not in ("gauss-newton", "adam", "lbfgs"):
         raise ValueError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
@@ -201,15 +217,16 @@ def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[d
         n0 = counter.n
         t0 = time.perf_counter()
         if method == "gauss-newton":
-            z, loss = _gauss_newton(r, z0, max_steps, tol, hist, progress=progress)
+            z, loss, stop = _gauss_newton(r, z0, max_steps, tol, hist, progress=progress, ftol=ftol)
         else:
             z, loss = _optax(r, z0, method, max_steps, tol, hist, lr)
+            stop = "tol" if loss <= tol else "max_steps or no decrease"
         sec = time.perf_counter() - t0
         lam = {g: np.asarray(v).tolist() for g, v in params.stretches(z).items()}
         runs.append(dict(start=start, z=np.asarray(z).tolist(), stretches=lam, loss=loss, loss_history=hist,
-                         solver_calls=counter.n - n0, seconds=sec))
+                         solver_calls=counter.n - n0, seconds=sec, stop=stop))
         if progress:
-            progress(f"[fit] start {k + 1}/{len(initial)} {method}: loss {loss:.3e} after {len(hist)} steps, "
+            progress(f"[fit] start {k + 1}/{len(initial)} {method}: loss {loss:.3e} after {len(hist)} steps ({stop}), "
                      f"{counter.n - n0} solves, {sec:.1f} s; λ = {lam}")
     best = min(runs, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
     z = jnp.asarray(best["z"])

@@ -9,7 +9,6 @@ import textwrap
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -20,7 +19,7 @@ from inverse.models import Bilayer2D
 from inverse.params import StretchParams, parse_param_spec
 from inverse.sensitivity import sensitivity_matrix
 from inverse.sweep import parse_grid, read_results, run_sweep
-from inverse.targets import Target, chamfer, read_width_ratios, weighted_residuals
+from inverse.targets import Target, chamfer, read_width_ratios
 from jaxmorph.errors import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,6 +141,21 @@ def test_gauss_newton_fit_recovers_known_stretches(bilayer):
     assert rep["best"]["loss"] < 1e-12
     assert len(rep["identifiability"]["singular_values"]) == 2
     assert rep["total_solver_calls"] > 0
+
+
+def test_gauss_newton_stops_at_the_misfit_floor(bilayer):
+    # three metrics of two stretches, one of them inconsistent: the loss has a floor > 0
+    true = bilayer.metrics(jnp.array([0.9, 1.15]))
+    targets = [Target("tip_deflection", float(true["tip_deflection"])),
+               Target("thickness_ratio", float(true["thickness_ratio"])),
+               Target("tip_extension", float(true["tip_extension"]) + 0.02)]
+    p = StretchParams(free={"left": ("lR", "lh")})
+    rep = fit(bilayer, p, metric_residual(bilayer, targets), method="gauss-newton", progress=None, max_steps=50)
+    best = rep["best"]
+    assert best["stop"] in ("ftol", "xtol")  # converged onto the floor, not max_steps
+    h = best["loss_history"]
+    assert len(h) < 25 and h[-1] > 1e-8
+    assert (h[-2] - h[-1]) <= 1e-6 * h[-2]  # a genuine floor: the last step no longer helps
 
 
 def test_sensitivity_matrix_fd_check(bilayer):

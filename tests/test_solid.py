@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxmorph  # noqa: F401
-from jaxmorph.constraints import fix, rigid_body_pins, symmetry
+from jaxmorph.constraints import rigid_body_pins, symmetry
 from jaxmorph.materials import NeoHookean
 from jaxmorph.mesh import box, unit_square
 from jaxmorph.solid import solid_problem
