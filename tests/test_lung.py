@@ -197,3 +197,17 @@ def test_inverse_sensitivity_through_the_lung_chain():
     assert J[i_tip, 0] > 0  # more growth, longer tip
     assert np.allclose(J[:, 1], 0.0, atol=1e-8)  # no dependence on a uniform diffusivity
     assert np.allclose(s["fd_check"]["fd"], s["fd_check"]["implicit"], rtol=1e-5, atol=1e-9)
+
+
+def test_run_many_resumes_runs_and_transitions(tmp_path):
+    plist = [LungParams(geometry=LungGeometry(case=1, L=L), resolution=TINY) for L in (10.0, 30.0)]
+    recs, tr = lr.run_many(plist, tmp_path, plot=False, transitions=True, say=lambda *_: None)
+    assert [r["flux_pattern"] for r in recs] == [classify_flux(*flux_on_shell(p.geometry, TINY), p.geometry).pattern
+                                                 for p in plist]
+    assert tr["case1_phi15"]["L_star"] is not None
+    said = []
+    recs2, tr2 = lr.run_many(plist, tmp_path, resume=True, plot=False, transitions=True, say=said.append)
+    assert sum("done already" in s for s in said) == 3  # two runs and the transition
+    assert tr2 == json.loads(json.dumps(tr)) and [r["name"] for r in recs2] == [r["name"] for r in recs]
+    rows = (tmp_path / "summary.csv").read_text().splitlines()
+    assert rows[0].startswith("name,case,L_um") and len(rows) == 3

@@ -279,14 +279,26 @@ def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, pl
         write_summary(out_dir, records)
     tr = {}
     if transitions:
-        seen = set()
+        old_tr = {}
+        if resume and (out_dir / "summary.json").exists():
+            try:
+                old_tr = json.loads((out_dir / "summary.json").read_text()).get("transitions", {})
+            except json.JSONDecodeError:
+                old_tr = {}
         for p in param_list:
             g = p.geometry
             key = f"case{g.case}_phi{g.thickness:g}{'' if g.axes_of == 'apical' else '_mid'}"
-            if key in seen:
+            if key in tr:
                 continue
-            seen.add(key)
+            inputs = json.loads(json.dumps(dict(geometry={k: v for k, v in g.to_dict().items()
+                                                          if k not in ("L", "height", "tip_z")},
+                                                resolution=p.resolution if isinstance(p.resolution, str)
+                                                else vars(p.resolution))))
+            if key in old_tr and old_tr[key].get("inputs") == inputs:
+                say(f"[lung] pattern transition for {key}: done already (resume)")
+                tr[key] = old_tr[key]
+                continue
             say(f"[lung] pattern transition in L for {key} (transport only) ...")
-            tr[key] = transition_L(g, p.resolution)
+            tr[key] = dict(transition_L(g, p.resolution), inputs=inputs)
         write_summary(out_dir, records, tr)
     return records, tr
