@@ -43,6 +43,14 @@ def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
     m = meshio.Mesh(pts, [(MESHIO_TYPES[mesh.cell_type], mesh.cells)], point_data=pdata,
                     cell_data={k: [np.asarray(v)] for k, v in cdata.items()},
                     field_data={f"units:length:{mesh.units}": np.array([0, 0])})
+    return write_meshio(path, m)
+
+
+def write_meshio(path, m: meshio.Mesh) -> Path:
+    """Write a meshio mesh to ``path`` (.vtu via a temporary file and ``os.replace``, so a killed
+    run never leaves half a file; .xdmf under its final name, since its .h5 sibling is named
+    after it)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     suffix = "".join(path.suffixes[-1:])
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)

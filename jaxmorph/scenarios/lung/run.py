@@ -12,8 +12,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -47,20 +45,13 @@ def _write_vtu(path: Path, points, cells, point_data: dict, cell_data: dict | No
     """Atomic VTU of one cell block (meshio)."""
     import meshio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from jaxmorph.io import write_meshio
+
     m = meshio.Mesh(np.asarray(points, float), [(cell_type, np.asarray(cells))],
                     point_data={k: np.asarray(v, float) for k, v in point_data.items()},
                     cell_data={k: [np.asarray(v)] for k, v in (cell_data or {}).items()},
                     field_data={"units:length:um": np.array([0, 0])})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".vtu")
-    os.close(fd)
-    try:
-        m.write(tmp, file_format="vtu")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_meshio(path, m)
 
 
 def _shell_vtu(path: Path, prob, u, q, lam_nodes):
