@@ -41,6 +41,7 @@ See ``benchmarks/bench_linear.py`` for the measurements behind :func:`linear.def
 from __future__ import annotations
 
 import ctypes
+import threading
 import weakref
 
 import numpy as np
@@ -518,6 +519,11 @@ except (ImportError, OSError):  # python-mumps not installed (or built for anoth
     _mumps = None
 
 
+# sequential MUMPS links a stub MPI with process-global state: two instances must never run at
+# once (two threads each with their own backend segfaulted in test_release_and_threads)
+_MUMPS_LOCK = threading.RLock()
+
+
 class MumpsBackend(CheckedBackend):
     """Sequential MUMPS (python-mumps), symmetric LDLᵀ with threshold pivoting (``sym = 2``).
 
@@ -534,8 +540,9 @@ class MumpsBackend(CheckedBackend):
         self._up = up
         coo = sp.coo_array((np.ones(up.size), (pattern.rows[up], pattern.indices[up])),
                            shape=(pattern.n, pattern.n))
-        self._ctx = _mumps.Context()
-        self._ctx.set_matrix(coo, symmetric=True)
+        with _MUMPS_LOCK:
+            self._ctx = _mumps.Context()
+            self._ctx.set_matrix(coo, symmetric=True)
         # set_matrix keeps the (1-based) arrays it handed to MUMPS; new values are written into
         # its data array in place, which needs its entries in our order
         ctx = self._ctx
@@ -545,14 +552,16 @@ class MumpsBackend(CheckedBackend):
 
     def _analyze(self):
         try:
-            self._ctx.analyze(ordering=self.ordering)
+            with _MUMPS_LOCK:
+                self._ctx.analyze(ordering=self.ordering)
         except _mumps.MUMPSError as exc:
             raise LinearSolverError(f"mumps analysis: {exc}") from None
 
     def _factor_values(self, data):
         self._ctx.data[:] = data[self._up]
         try:
-            self._ctx.factor(reuse_analysis=True)
+            with _MUMPS_LOCK:
+                self._ctx.factor(reuse_analysis=True)
         except _mumps.MUMPSError as exc:
             code = self._ctx.mumps_instance.infog[1]
             if code == -10:
@@ -561,7 +570,8 @@ class MumpsBackend(CheckedBackend):
             raise LinearSolverError(f"mumps factorisation: {exc}") from None
 
     def _raw_solve(self, b):
-        return self._ctx.solve(np.array(b, dtype=np.float64, order="F"))
+        with _MUMPS_LOCK:
+            return self._ctx.solve(np.array(b, dtype=np.float64, order="F"))
 
     def release(self):
         """Free MUMPS's memory now (also done when the backend is garbage collected).
@@ -570,11 +580,16 @@ class MumpsBackend(CheckedBackend):
         reruns the previous job (a solve on a freed right-hand side: heap corruption). Dropping
         the instance runs MUMPS's ``job = -2`` in its ``__dealloc__``.
         """
-        if self._ctx is not None:
-            self._ctx.mumps_instance = None
-            self._ctx = None
-            self._analysed = False
-            self._key = None
+        with _MUMPS_LOCK:  # the instance's job = -2 runs here, not in a garbage collection elsewhere
+            if self._ctx is not None:
+                self._ctx.mumps_instance = None
+                self._ctx = None
+                self._analysed = False
+                self._key = None
+
+    def __del__(self):
+        if getattr(self, "_ctx", None) is not None:
+            self.release()
 
 
 if _mumps is not None:
