@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
+
+from jaxmorph.io.atomic import atomic_path
 
 import meshio
 import numpy as np
@@ -52,19 +52,10 @@ def write_meshio(path, m: meshio.Mesh) -> Path:
     after it)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    suffix = "".join(path.suffixes[-1:])
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=suffix)
-    os.close(fd)
-    try:
-        if suffix == ".xdmf":
-            # XDMF keeps heavy data in a sibling .h5 named after the file: write under the final name
-            m.write(path)
-            os.unlink(tmp)
-        else:
-            m.write(tmp, file_format="vtu")
-            os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    if path.suffix == ".xdmf":
+        # XDMF keeps heavy data in a sibling .h5 named after the file: write under the final name
+        m.write(path)
+        return path
+    with atomic_path(path, ".vtu") as tmp:
+        m.write(tmp, file_format="vtu")
     return path

@@ -27,8 +27,6 @@ geometry points) are dropped and the indices renumbered.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from io import StringIO
 from pathlib import Path
@@ -119,11 +117,10 @@ def write_mesh(path, mesh: Mesh) -> Path:
     if fmt == "gmsh":
         raise MeshError("writing .msh is not supported (overlapping regions have no gmsh form); "
                         "write .vtu or .xdmf")
+    from jaxmorph.io.atomic import atomic_path  # at call time: jaxmorph.io imports the mesh package
+
     blocks, data, field = _layout(mesh)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, f".tmp{path.suffix}") as tmp:
         if fmt == "xdmf":
             _write_xdmf(tmp, mesh, blocks, data, field)
         else:
@@ -132,11 +129,6 @@ def write_mesh(path, mesh: Mesh) -> Path:
             m = meshio.Mesh(_points3(mesh.points), [(MESHIO_NAMES[t], c) for t, c in blocks],
                             cell_data=data, field_data=field)
             meshio.write(tmp, m, file_format=fmt)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
     return path
 
 

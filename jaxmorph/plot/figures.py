@@ -9,9 +9,9 @@ written atomically (temporary file + rename).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
+
+from jaxmorph.io.atomic import atomic_path
 from typing import Sequence
 
 import numpy as np
@@ -51,17 +51,9 @@ def stress_norm(values, percentile: float = 99.0):
 def _save(fig, path) -> Path:
     m = _mpl()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     m["Canvas"](fig)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
+    with atomic_path(path, ".png") as tmp:
         fig.savefig(tmp, dpi=150, bbox_inches="tight", format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 
