@@ -26,3 +26,8 @@ class ConvergenceError(JaxmorphError, RuntimeError):
     def __init__(self, message: str, result=None):
         super().__init__(message)
         self.result = result
+
+
+class MeshWarning(UserWarning):
+    """A mesh is usable but likely not what was meant: coincident unconnected nodes (a hidden
+    crack), or integer tags in a mesh file that could not be mapped to regions or facet sets."""

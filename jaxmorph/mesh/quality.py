@@ -1,18 +1,26 @@
-"""Mesh validation: catch the input errors that would otherwise surface as a singular or NaN solve."""
+"""Mesh validation: catch the input errors that would otherwise surface as a singular or NaN solve;
+repair helpers (orientation, coincident nodes)."""
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
 from jaxmorph.elements.geometry import element_geometry, jacobians
 from jaxmorph.elements.reference import get_element
-from jaxmorph.errors import MeshError
+from jaxmorph.errors import MeshError, MeshWarning
 from jaxmorph.mesh.mesh import Mesh
 from jaxmorph.mesh.topology import n_vertices, p1_signed_volumes
 
-__all__ = ["check_mesh", "cell_quality", "orient_cells"]
+__all__ = ["check_mesh", "cell_quality", "merge_coincident_nodes", "orient_cells"]
 
 _SHOW = 8  # how many offending indices a message lists
+#: |coordinates| and extents within [1/_RANGE, _RANGE]: volumes (~ extent^3) and their squares
+#: stay normal float64 numbers
+_RANGE = 1e50
+#: nodes closer than this × the mesh extent are taken as one position (coincident)
+_COINCIDENT = 1e-10
 
 
 def _list(ix) -> str:
@@ -21,14 +29,23 @@ def _list(ix) -> str:
     return s + (f", … ({len(ix)} in all)" if len(ix) > _SHOW else "")
 
 
+def _normalised(pts: np.ndarray) -> np.ndarray:
+    """Points shifted to the origin and divided by the extent (unchanged if that is 0 or inf)."""
+    if pts.size == 0 or not np.all(np.isfinite(pts)):
+        return pts
+    L = float(np.max(np.ptp(pts, axis=0)))
+    return (pts - pts.min(axis=0)) / L if 0.0 < L < np.inf else pts
+
+
 def cell_quality(mesh: Mesh) -> np.ndarray:
     """Mean-ratio shape quality of the straight simplex on each cell's vertices, (E,) in [0, 1].
 
     1 for an equilateral triangle / regular tetrahedron, → 0 for a flat cell:
     tri: 4√3 A / Σ l²; tet: 12 (3 V)^(2/3) / Σ l² (l: the 3 or 6 edge lengths).
     """
-    X = np.asarray(mesh.points)[np.asarray(mesh.cells)[:, : mesh.dim + 1]]
-    vol = np.abs(p1_signed_volumes(mesh.points, mesh.cells))
+    pts = _normalised(np.asarray(mesh.points, dtype=np.float64))  # scale-free; no overflow at 1e200
+    X = pts[np.asarray(mesh.cells)[:, : mesh.dim + 1]]
+    vol = np.abs(p1_signed_volumes(pts, mesh.cells))
     k = X.shape[1]
     i, j = np.triu_indices(k, 1)
     l2 = np.sum((X[:, i] - X[:, j]) ** 2, axis=(1, 2))
@@ -62,9 +79,11 @@ def check_mesh(mesh: Mesh) -> dict:
 
     Checks, in order: finite coordinates; cell node indices in range; no cell repeating a node;
     every point referenced by a cell; region cell indices and facet-set node indices in range;
-    positive Jacobian at the quadrature points (``element_geometry``) and, for all cells, at the
-    vertices (the straight simplex through the vertices must have positive volume, and for
-    tri6/tet10 the quadratic Jacobian at each vertex must be positive too).
+    coordinates and extent within [1e-50, 1e50] (else volumes overflow float64); positive
+    Jacobian at the quadrature points (``element_geometry``) and, for all cells, at the vertices
+    (the straight simplex through the vertices must have positive volume, and for
+    tri6/tet10 the quadratic Jacobian at each vertex must be positive too). Warns (MeshWarning)
+    about nodes at one position that share no cell — a hidden crack; see merge_coincident_nodes.
 
     Returns:
         summary dict: ``n_points``, ``n_cells``, ``cell_type``, ``volume`` (total, area in 2D),
@@ -120,11 +139,20 @@ def check_mesh(mesh: Mesh) -> dict:
                 raise MeshError(f"facet {f} of set {name!r} has node indices {fac[f].tolist()} "
                                 f"outside [0, {N})")
 
-    # straight-simplex volume at the vertices (catches inverted / flat cells for every type)
-    scale = float(np.max(np.ptp(pts, axis=0))) ** mesh.dim
-    vol = p1_signed_volumes(pts, cells)
-    tol = 1e-14 * scale
-    badv = np.nonzero(~(vol > tol))[0]
+    L = float(np.max(np.ptp(pts, axis=0)))
+    big = float(np.max(np.abs(pts)))
+    if big > _RANGE or 0.0 < L < 1.0 / _RANGE:
+        raise MeshError(f"mesh coordinates reach {big:.3g} over an extent of {L:.3g}: volumes and "
+                        f"stiffnesses (~ extent^{mesh.dim} and its square) over- or underflow float64 "
+                        f"outside [{1 / _RANGE:g}, {_RANGE:g}]; express the mesh in another length unit "
+                        f"(units now {mesh.units!r})")
+
+    # straight-simplex volume at the vertices (catches inverted / flat cells for every type),
+    # judged on normalised coordinates
+    scale = L ** mesh.dim
+    vol = p1_signed_volumes(_normalised(pts), cells)
+    badv = np.nonzero(~(vol > 1e-14))[0]
+    vol = vol * scale
     if badv.size:
         e = int(badv[0])
         kind = "inverted" if vol[e] < 0 else "degenerate (zero volume)"
@@ -144,6 +172,15 @@ def check_mesh(mesh: Mesh) -> dict:
                             f"(midpoint nodes too far off the straight edges; nodes "
                             f"{cells[e].tolist()}); bad cells: {_list(np.unique(bad[0]))}")
 
+    rep = _first_copies(pts, _COINCIDENT * L)
+    dup = np.nonzero(rep != np.arange(N))[0]
+    if dup.size:  # cells are not degenerate here, so no two copies share a cell
+        warnings.warn(MeshWarning(
+            f"{dup.size} node(s) coincide with another node (within {_COINCIDENT * L:.3g}) but share no "
+            f"cell: a hidden crack, along which the parts of the mesh separate (nodes {_list(dup)} are "
+            f"copies of {_list(rep[dup])}); merge them with "
+            f"jaxmorph.mesh.merge_coincident_nodes(mesh, tol={_COINCIDENT * L:.3g})"), stacklevel=2)
+
     cv = geo.wdet.sum(axis=1)
     q = cell_quality(mesh)
     return {
@@ -157,3 +194,47 @@ def check_mesh(mesh: Mesh) -> dict:
         "regions": {k: int(np.asarray(v).size) for k, v in mesh.regions.items()},
         "facets": {k: int(np.asarray(v).shape[0]) for k, v in mesh.facets.items()},
     }
+
+
+def _first_copies(pts: np.ndarray, tol: float) -> np.ndarray:
+    """For each point the lowest index of the points within ``tol`` of it (transitively)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    N = pts.shape[0]
+    pairs = cKDTree(pts).query_pairs(tol, output_type="ndarray") if N else np.zeros((0, 2), int)
+    if not len(pairs):
+        return np.arange(N)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(N, N))
+    _, label = connected_components(graph, directed=False)
+    first = np.full(label.max() + 1, N)
+    np.minimum.at(first, label, np.arange(N))
+    return first[label]
+
+
+def merge_coincident_nodes(mesh: Mesh, tol: float | None = None) -> Mesh:
+    """A copy of ``mesh`` with nodes closer than ``tol`` merged into the lowest-numbered one.
+
+    ``tol`` is a length in the mesh's units (default 1e-10 × the mesh extent; chains of close
+    nodes merge as one). Cells and facet sets are renumbered and the kept points keep their
+    order; regions (cell indices) are unchanged. Raises MeshError if a merge collapses a cell
+    (``tol`` too large) or the points are not finite.
+    """
+    pts = np.asarray(mesh.points, dtype=np.float64)
+    if not np.all(np.isfinite(pts)):
+        raise MeshError("merge_coincident_nodes needs finite coordinates")
+    tol = _COINCIDENT * float(np.max(np.ptp(pts, axis=0))) if tol is None else float(tol)
+    if not tol >= 0:
+        raise MeshError(f"merge tolerance must be >= 0, got {tol}")
+    rep = _first_copies(pts, tol)
+    keep = rep == np.arange(pts.shape[0])
+    new = (np.cumsum(keep) - 1)[rep]
+    cells = new[np.asarray(mesh.cells)]
+    s = np.sort(cells, axis=1)
+    bad = np.nonzero(np.any(s[:, 1:] == s[:, :-1], axis=1))[0]
+    if bad.size:
+        raise MeshError(f"merging nodes closer than {tol:g} collapses cell {int(bad[0])} (nodes "
+                        f"{np.asarray(mesh.cells)[bad[0]].tolist()}; {bad.size} such cells); use a smaller tol")
+    facets = {k: new[np.asarray(f)] for k, f in mesh.facets.items()}
+    return Mesh(pts[keep], cells, mesh.cell_type, mesh.regions, facets, mesh.units)
