@@ -1,14 +1,20 @@
-"""Batched, sharded and resumable parameter sweeps.
+"""Parameter sweeps: path-following through the grid, chunks as Dask tasks, resumable JSONL.
 
-* A grid ``'lz=0.8:1.3:11,lr=0.8:1.2:5'`` is the Cartesian product of ``linspace`` axes.
-* Points are evaluated in fixed-size batches by one compiled ``vmap`` of the forward model (the
-  last batch is padded, so nothing recompiles). With several devices the batch axis is split by
-  ``jax.shard_map`` over a device mesh (each device solves its share with its own host callbacks);
-  with several processes (``jax.distributed.initialize``) each process takes every
-  ``process_count``-th point and writes its own ``.rankN`` file.
-* Each finished point is one JSON line, flushed and fsynced after its batch. A killed run leaves
-  at most one truncated last line; ``resume=True`` drops it and skips every finished point, so
-  nothing is lost or duplicated. Failed points are written with their reason, never dropped.
+* A grid ``'lz=0.8:1.3:11,lr=0.8:1.2:5'`` is the Cartesian product of ``linspace`` axes (every
+  stretch ratio must be > 0).
+* The points are ordered along a boustrophedon path (:func:`path_order`: neighbours on the path
+  are neighbours in the grid) and cut into chunks of consecutive points. A chunk is one task:
+  its first point is solved cold, each next one path-followed from its neighbour's equilibrium
+  (:meth:`inverse.models.ForwardModel.solve` with a start); a point whose warm solve fails is
+  retried cold, and if that fails too it is recorded with its reason.
+* Chunks run in-process (``workers=0``) or on Dask: an in-process ``LocalCluster`` of ``workers``
+  processes, threads per worker set so that MKL and XLA do not oversubscribe the cores, or an
+  existing cluster (``scheduler=ADDRESS``; e.g. SLURM/PBS through dask-jobqueue). Each worker
+  builds the model once from its :class:`ModelSpec` and shares the persistent compilation cache.
+* The client is the one writer: each finished chunk's points are appended as JSON lines, flushed
+  and fsynced. A killed client leaves at most one truncated last line; ``resume=True`` drops it
+  and skips every finished point. A killed worker loses nothing: the scheduler reruns its chunk,
+  whose records the client writes once, when it completes.
 """
 
 from __future__ import annotations
@@ -16,13 +22,11 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.errors import ParameterError
@@ -31,6 +35,12 @@ from jaxmorph.io.records import atomic_write_text
 
 def parse_grid(spec: str) -> tuple[list[str], np.ndarray]:
     """``'lz=0.8:1.3:11,lr=0.8:1.2:5'`` → (names, points (M, P)); ``name=v`` is a single value."""
+    names, axes = grid_axes(spec)
+    return names, np.array(list(itertools.product(*axes)), dtype=np.float64)
+
+
+def grid_axes(spec: str) -> tuple[list[str], list[np.ndarray]]:
+    """(names, axis values) of a grid spec; every value must be a finite stretch ratio > 0."""
     names, axes = [], []
     for part in filter(None, (p.strip() for p in spec.split(","))):
         if "=" not in part:
@@ -41,164 +51,277 @@ def parse_grid(spec: str) -> tuple[list[str], np.ndarray]:
             if len(bits) == 1:
                 vals = np.array([float(bits[0])])
             elif len(bits) == 3:
-                vals = np.linspace(float(bits[0]), float(bits[1]), int(bits[2]))
+                n = int(bits[2])
+                if n < 1:
+                    raise ValueError
+                vals = np.linspace(float(bits[0]), float(bits[1]), n)
             else:
                 raise ValueError
         except ValueError:
-            raise ParameterError(f"grid axis {part!r}: expected START:STOP:N with N an integer") from None
+            raise ParameterError(f"grid axis {part!r}: expected START:STOP:N with N an integer ≥ 1") from None
         if name in names:
             raise ParameterError(f"grid axis {name!r} given twice")
-        if vals.size == 0 or not np.all(np.isfinite(vals)):
-            raise ParameterError(f"grid axis {name!r} has no (finite) values")
+        if not np.all(np.isfinite(vals)):
+            raise ParameterError(f"grid axis {name!r} has non-finite values")
+        if not np.all(vals > 0):
+            raise ParameterError(f"grid axis {part!r}: stretch ratios must be > 0 (got {vals.min():g})")
         names.append(name)
         axes.append(vals)
     if not names:
         raise ParameterError("empty grid")
-    pts = np.array(list(itertools.product(*axes)), dtype=np.float64)
-    return names, pts
+    return names, axes
+
+
+def path_order(shape: Sequence[int]) -> np.ndarray:
+    """Indices (row-major, as ``itertools.product``) of a grid of ``shape`` along a boustrophedon
+    path: consecutive entries differ in one axis by one step."""
+    shape = tuple(int(n) for n in shape)
+    if len(shape) == 1:
+        return np.arange(shape[0])
+    inner = path_order(shape[1:])
+    m = int(np.prod(shape[1:]))
+    return np.concatenate([i * m + (inner if i % 2 == 0 else inner[::-1]) for i in range(shape[0])])
 
 
 def point_key(names: Sequence[str], values) -> str:
     return ";".join(f"{n}={float(v):.12g}" for n, v in zip(names, values))
 
 
+# ---------------------------------------------------------------------------------------------
+# what a worker runs
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ModelSpec:
+    """How to build a forward model (picklable, hashable): ``make_model(name, names, **kwargs)``."""
+
+    name: str
+    names: tuple[str, ...]
+    kwargs: tuple = field(default_factory=tuple)  # sorted (key, value) pairs
+
+    @classmethod
+    def of(cls, name: str, names: Sequence[str], **kwargs) -> "ModelSpec":
+        return cls(name, tuple(names), tuple(sorted(kwargs.items())))
+
+    def build(self):
+        from inverse.models import make_model
+
+        return make_model(self.name, names=self.names, **dict(self.kwargs))
+
+
+_BUILT: dict = {}  # models built in this process, by spec (a worker builds each once)
+
+
+def _model_for(spec: ModelSpec):
+    if spec not in _BUILT:
+        _BUILT[spec] = spec.build()
+    return _BUILT[spec]
+
+
+def _failure_text(status) -> str:
+    return (f"Newton/continuation did not converge (growth reached t = {float(status.t_reached):.3g} "
+            f"after {int(status.attempts)} attempts)")
+
+
+def run_chunk(model, points: np.ndarray) -> list[dict]:
+    """Path-follow ``model`` through ``points`` (C, P): one record per point with ``ok``,
+    ``reason``, ``metrics``, ``seconds``, ``iterations`` and ``warm`` (path-followed, no cold
+    fallback). ``model`` is a ForwardModel, a :class:`ModelSpec` (built once per process) or a
+    plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following)."""
+    import jax
+
+    from inverse.models import ForwardModel
+    from jaxmorph import compilation_cache
+
+    compilation_cache.enable()
+    if isinstance(model, ModelSpec):
+        model = _model_for(model)
+    path_following = isinstance(model, ForwardModel)
+    out, prev = [], None
+    for theta in np.asarray(points, np.float64):
+        t0 = time.perf_counter()
+        rec = dict(iterations=0, warm=False)
+        try:
+            if not path_following:
+                m = {k: float(np.asarray(v)) for k, v in jax.device_get(model(theta)).items()}
+                ok = bool(m.pop("ok", True))
+                reason = None if ok else "Newton/continuation did not converge"
+            else:
+                u, st = model.solve(theta, *(prev or (None, None)))
+                if prev is not None and not bool(st.converged):
+                    u, st = model.solve(theta)  # retried cold
+                ok = bool(st.converged)
+                rec.update(iterations=int(st.iterations), warm=bool(st.warm))
+                m = {k: float(v) for k, v in jax.device_get(model.metrics_at_jit(theta, u)).items()} if ok else {}
+                reason = None if ok else _failure_text(st)
+                prev = (theta, u) if ok else prev
+        except (RuntimeError, FloatingPointError, ArithmeticError) as exc:
+            # a run-time failure of this point (e.g. a host solver error); programming errors propagate
+            ok, m, reason = False, {}, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
+        if ok and not all(np.isfinite(v) for v in m.values()):
+            ok, reason = False, "non-finite metric"
+        rec.update(ok=ok, reason=reason, metrics=m, seconds=time.perf_counter() - t0)
+        out.append(rec)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# results file
+# ---------------------------------------------------------------------------------------------
 def read_results(path) -> list[dict]:
-    """All complete records of a sweep file (a truncated last line from a kill is ignored);
-    with several ranks, pass the base path and the ``.rankN`` files are read too."""
+    """All complete records of a sweep file (a truncated or foreign line is ignored)."""
     path = Path(path)
-    files = [path] if path.exists() else []
-    files += sorted(path.parent.glob(path.stem + ".rank*" + path.suffix))
+    if not path.exists():
+        return []
     out = []
-    for f in files:
-        for line in f.read_text().splitlines():
+    with open(path, "rb") as f:
+        for raw in f:
             try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
+                rec = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError):
                 continue
+            if isinstance(rec, dict) and isinstance(rec.get("key"), str):
+                out.append(rec)
     return out
 
 
 def _repair(path: Path) -> None:
-    """Rewrite ``path`` without a truncated last line (atomically)."""
+    """Rewrite ``path`` keeping only complete records (atomically)."""
     if not path.exists():
         return
-    text = path.read_text()
-    lines = text.splitlines()
-    good = []
-    for line in lines:
-        try:
-            json.loads(line)
-            good.append(line)
-        except json.JSONDecodeError:
-            pass
-    if len(good) != len(lines) or (text and not text.endswith("\n")):
-        atomic_write_text(path, "".join(g + "\n" for g in good))
+    good = read_results(path)
+    text = "".join(json.dumps(r) + "\n" for r in good)
+    if path.read_bytes() != text.encode("utf-8"):
+        atomic_write_text(path, text)
 
 
-def batched_evaluator(point_fn: Callable, n_params: int, batch_size: int, devices=None) -> Callable:
-    """Compile ``point_fn(theta (P,)) -> dict of scalars`` once for batches of ``batch_size``.
-
-    With several ``devices`` the batch is split across them with ``jax.shard_map``; the batch
-    size is rounded up to a multiple of the device count.
-    """
-    devices = list(devices) if devices is not None else jax.local_devices()
-    batched = jax.vmap(point_fn)
-    if len(devices) > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-
-        mesh = Mesh(np.array(devices), ("batch",))
-        # check_vma=False: the solver's loop carries start replicated and become per-device
-        fn = jax.jit(jax.shard_map(batched, mesh=mesh, in_specs=P("batch"), out_specs=P("batch"),
-                                   check_vma=False))
-        sharding = NamedSharding(mesh, P("batch"))
-        batch_size = -(-batch_size // len(devices)) * len(devices)
-
-        def run(thetas):
-            return fn(jax.device_put(jnp.asarray(thetas), sharding))
-    else:
-        fn = jax.jit(batched)
-
-        def run(thetas):
-            return fn(jnp.asarray(thetas))
-
-    run.batch_size = batch_size
-    run.n_devices = len(devices)
-    return run
+# ---------------------------------------------------------------------------------------------
+# the driver
+# ---------------------------------------------------------------------------------------------
+def default_chunk_size(n_points: int, workers: int) -> int:
+    """About four chunks per worker (load balance), 4–32 points each (each chunk starts cold)."""
+    return int(min(32, max(4, -(-n_points // (4 * max(workers, 1))))))
 
 
-def _progress(done, total, t0, stream=sys.stderr):
-    frac = done / max(total, 1)
-    bar = "#" * int(30 * frac)
-    el = time.perf_counter() - t0
-    eta = el / frac - el if frac > 0 else float("nan")
-    stream.write(f"\r[sweep] [{bar:<30}] {done}/{total}  {el:6.1f} s  eta {eta:6.1f} s")
-    stream.flush()
-    if done >= total:
-        stream.write("\n")
+def worker_env(threads: int) -> dict:
+    """Environment for a worker process with ``threads`` threads: MKL, OpenMP and XLA's CPU
+    client limited to it, so that N workers × threads do not oversubscribe the cores."""
+    t = str(int(threads))
+    env = {"OMP_NUM_THREADS": t, "MKL_NUM_THREADS": t, "OPENBLAS_NUM_THREADS": t, "JAX_PLATFORMS": "cpu",
+           "JAXMORPH_CACHE_DIR": str(Path(os.environ.get("JAXMORPH_CACHE_DIR",
+                                                           Path.home() / ".cache" / "jaxmorph" / "xla")))}
+    if threads == 1:
+        env["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+    return env
 
 
-def run_sweep(point_fn: Callable, names: Sequence[str], points: np.ndarray, out, batch_size: int = 8,
-              resume: bool = False, progress: bool = True, devices=None, evaluator=None) -> list[dict]:
-    """Evaluate ``point_fn`` at every row of ``points``; append one JSON line per point to ``out``.
+def local_cluster(workers: int, threads: int = 1):
+    """An in-process Dask ``LocalCluster`` of ``workers`` processes × ``threads`` threads."""
+    from distributed import LocalCluster
 
-    ``point_fn(theta)`` returns a dict of scalar arrays; the key ``ok`` (bool) marks success and
-    an optional ``t_reached`` the continuation parameter reached. Returns this run's records.
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=worker_env(threads),
+                        dashboard_address=None, silence_logs=40)
+
+
+def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool = False, progress: bool = True,
+              workers: int = 0, threads: int = 1, scheduler: str | None = None, client=None,
+              chunk_size: int | None = None, on_chunk: Callable | None = None) -> list[dict]:
+    """Evaluate ``model`` at every row of ``points`` along a path; append one JSON line per point.
+
+    ``model``: a :class:`ModelSpec` (required for Dask workers), a ForwardModel or a plain point
+    function (in-process only). ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a
+    local Dask cluster; ``scheduler`` (an address) or ``client`` uses an existing one.
+    ``on_chunk(records)`` is called after each chunk is written. Returns this run's records.
     """
     out = Path(out)
-    pi, pc = jax.process_index(), jax.process_count()
-    if pc > 1:
-        out_rank = out.with_name(f"{out.stem}.rank{pi}{out.suffix}")
-    else:
-        out_rank = out
-    if out_rank.exists() and not resume:
-        raise FileExistsError(f"{out_rank} exists: pass resume=True (--resume) to continue it, or another output")
-    out_rank.parent.mkdir(parents=True, exist_ok=True)
-    _repair(out_rank)
-    done = {r["key"] for r in read_results(out)} if resume else set()
+    if out.exists() and not resume:
+        raise FileExistsError(f"{out} exists: pass resume=True (--resume) to continue it, or another output")
+    if workers < 0 or threads < 1:
+        raise ParameterError(f"workers must be ≥ 0 and threads ≥ 1, got {workers} and {threads}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _repair(out)
+    points = np.asarray(points, np.float64)
     keys = [point_key(names, p) for p in points]
-    todo = [i for i, k in enumerate(keys) if k not in done][pi::pc]
-    run = evaluator or batched_evaluator(point_fn, points.shape[1], batch_size, devices)
-    bs = run.batch_size
-    records = []
-    t0 = time.perf_counter()
-    progress = progress and len(todo) > 0
-    if progress:
-        _progress(0, len(todo), t0)
-    with open(out_rank, "a") as f:
-        for start in range(0, len(todo), bs):
-            idx = todo[start:start + bs]
-            batch = points[idx]
-            pad = bs - len(idx)
-            if pad:
-                batch = np.vstack([batch, np.repeat(batch[-1:], pad, axis=0)])
-            tb = time.perf_counter()
+    done = {r["key"] for r in read_results(out)} if resume else set()
+    order = _path(points)
+    todo = [i for i in order if keys[i] not in done]
+    distributed = scheduler is not None or client is not None or workers >= 1
+    if distributed and not isinstance(model, ModelSpec):
+        raise ParameterError("a Dask sweep needs a ModelSpec (workers build the model themselves)")
+    cs = chunk_size or default_chunk_size(len(todo), workers if distributed else 1)
+    chunks = [todo[i:i + cs] for i in range(0, len(todo), cs)]
+    records: list[dict] = []
+    bar = _progress_bar(len(todo), progress)
+
+    def write(idx, recs, f):
+        for i, r in zip(idx, recs):
+            rec = dict(key=keys[i], params=dict(zip(names, map(float, points[i]))), **r)
+            f.write(json.dumps(rec) + "\n")
+            records.append(rec)
+        f.flush()
+        os.fsync(f.fileno())
+        if bar is not None:
+            bar.update(len(idx))
+        if on_chunk is not None:
+            on_chunk(recs)
+
+    with open(out, "a") as f:
+        if not distributed:
+            for idx in chunks:
+                write(idx, run_chunk(model, points[idx]), f)
+        else:
+            from distributed import Client, as_completed
+
+            own_cluster = None
+            if client is None:
+                if scheduler is None:
+                    own_cluster = local_cluster(workers, threads)
+                client = Client(scheduler or own_cluster, set_as_default=False)
             try:
-                res = jax.device_get(run(batch))
-                err = None
-            except (RuntimeError, FloatingPointError) as exc:
-                # a run-time failure of the whole batch (e.g. a host solver error): record every
-                # point with it; programming errors (TypeError...) propagate
-                res, err = None, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
-            sec = (time.perf_counter() - tb) / len(idx)
-            for j, i in enumerate(idx):
-                rec = dict(key=keys[i], params=dict(zip(names, map(float, points[i]))), seconds=sec)
-                if res is None:
-                    rec.update(ok=False, reason=err, metrics={})
-                else:
-                    metrics = {k: float(np.asarray(v)[j]) for k, v in res.items() if k != "ok"}
-                    ok = bool(np.asarray(res.get("ok", True))[j])
-                    finite = all(np.isfinite(v) for k, v in metrics.items() if k != "t_reached")
-                    reason = None
-                    if not ok:
-                        reason = (f"Newton/continuation did not converge (t reached "
-                                  f"{metrics.get('t_reached', float('nan')):.3g})")
-                    elif not finite:
-                        reason = "non-finite metric"
-                    rec.update(ok=ok and finite, reason=reason, metrics=metrics)
-                f.write(json.dumps(rec) + "\n")
-                records.append(rec)
-            f.flush()
-            os.fsync(f.fileno())
-            if progress:
-                _progress(min(start + bs, len(todo)), len(todo), t0)
-    return records
+                futures = {client.submit(run_chunk, model, points[idx], pure=False): idx for idx in chunks}
+                for fut in as_completed(list(futures), loop=client.loop):
+                    write(futures[fut], fut.result(), f)
+            finally:
+                if own_cluster is not None:
+                    client.close()
+                    own_cluster.close()
+    if bar is not None:
+        bar.close()
+    rank = {k: i for i, k in enumerate(keys)}
+    return sorted(records, key=lambda r: rank[r["key"]])
+
+
+def _path(points: np.ndarray) -> list[int]:
+    """Row indices of ``points`` along a boustrophedon path when they form a full grid (in
+    ``itertools.product`` order), else in their given order."""
+    axes = [np.unique(points[:, j]) for j in range(points.shape[1])]
+    shape = [a.size for a in axes]
+    if int(np.prod(shape)) != len(points):
+        return list(range(len(points)))
+    grid = np.array(list(itertools.product(*axes)))
+    if not np.array_equal(grid, points):
+        return list(range(len(points)))
+    return path_order(shape).tolist()
+
+
+class _progress_bar:
+    """A rich progress bar on stderr (rich comes with meshio); None-like when disabled."""
+
+    def __new__(cls, total: int, enabled: bool):
+        if not enabled or total == 0:
+            return None
+        return super().__new__(cls)
+
+    def __init__(self, total: int, enabled: bool):
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+        self._p = Progress("[sweep]", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), "eta",
+                           TimeRemainingColumn(), console=Console(stderr=True))
+        self._p.start()
+        self._task = self._p.add_task("sweep", total=total)
+
+    def update(self, n: int) -> None:
+        self._p.advance(self._task, n)
+
+    def close(self) -> None:
+        self._p.stop()

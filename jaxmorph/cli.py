@@ -3,22 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
-
-
-def _enable_compilation_cache() -> None:
-    """Persistent XLA cache so repeated CLI runs skip compilation (JAXMORPH_CACHE_DIR to move it)."""
-    import jax
-
-    cache = Path(os.environ.get("JAXMORPH_CACHE_DIR", Path.home() / ".cache" / "jaxmorph" / "xla"))
-    try:
-        cache.mkdir(parents=True, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", str(cache))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    except Exception as exc:  # a read-only home must not stop a run
-        print(f"[jaxmorph] compilation cache disabled: {exc}", file=sys.stderr)
 
 
 def _cmd_verify(args) -> int:
@@ -207,7 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    _enable_compilation_cache()
+    from jaxmorph import compilation_cache
+
+    compilation_cache.enable()
     return int(args.func(args) or 0)
 
 

@@ -43,11 +43,16 @@ def jac():
 
 
 def test_forward_jacobian_matches_central_differences(jac):
+    # the strip is mirror-symmetric about x = 1/2 (up to a vertical rigid shift), so the midspan
+    # u_x is zero for every θ: its derivative is checked against that exact 0, since a central
+    # difference of a round-off-level quantity is noise (~1e-17 / h)
+    scale = np.abs(jac[1:]).max()
+    assert np.abs(jac[0]).max() <= 1e-12 * scale, jac[0]
     h = 1e-5
     for j in range(2):
         e = jnp.zeros(2).at[j].set(h)
         fd = (np.asarray(displaced(THETA + e)) - np.asarray(displaced(THETA - e))) / (2 * h)
-        np.testing.assert_allclose(jac[:, j], fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
+        np.testing.assert_allclose(jac[1:, j], fd[1:], rtol=1e-6, atol=1e-9 * np.abs(fd).max())
 
 
 def test_reverse_mode_and_adjoint_identity(jac):

@@ -60,7 +60,7 @@ _SLOW_SWEEP = textwrap.dedent("""
         y = jax.pure_callback(slow, jax.ShapeDtypeStruct(th.shape, th.dtype), th, vmap_method="sequential")
         return dict(f=jnp.sum(y ** 2), ok=jnp.all(y < 1.25))
     names, pts = parse_grid("a=0.8:1.3:6,b=1:2:2")
-    run_sweep(point, names, pts, sys.argv[1], batch_size=2, resume=len(sys.argv) > 2, progress=False)
+    run_sweep(point, names, pts, sys.argv[1], resume=len(sys.argv) > 2, progress=False, chunk_size=2)
 """)
 
 
@@ -99,38 +99,76 @@ def bilayer():
     return Bilayer2D(names=("lR", "lh"))
 
 
-def test_batched_sweep_matches_single_solves_and_records_failures(tmp_path, bilayer):
-    names, pts = parse_grid("lR=1.0:1.0:1,lh=1.0:1.2:3")
+def test_path_following_sweep_matches_cold_solves_and_records_failures(tmp_path, bilayer):
+    """Warm-started (path-followed) points equal cold solves to the solver tolerance; a point that
+    cannot be solved is recorded with its reason, not dropped."""
+    names, pts = parse_grid("lR=0.95:1.05:2,lh=1.0:1.06:4")
     pts = np.vstack([pts, [[1.0, -0.5]]])  # λ < 0: the solve cannot succeed
-    recs = run_sweep(bilayer.metrics, names, pts, tmp_path / "s.jsonl", batch_size=4, progress=False)
-    assert [r["ok"] for r in recs] == [True, True, True, False]
-    assert recs[-1]["reason"]
-    single = bilayer.metrics(jnp.asarray(pts[2]))
-    assert abs(recs[2]["metrics"]["tip_deflection"] - float(single["tip_deflection"])) < 1e-10
+    recs = run_sweep(bilayer, names, pts, tmp_path / "s.jsonl", progress=False, chunk_size=16)
+    assert [r["ok"] for r in recs] == [True] * 8 + [False]
+    assert "did not converge" in recs[-1]["reason"]
+    assert sum(r["warm"] for r in recs) >= 6  # all but the first point of the path were path-followed
+    for r, p in zip(recs[:-1], pts[:-1]):
+        cold = bilayer.metrics(jnp.asarray(p))
+        for k, v in r["metrics"].items():
+            assert abs(v - float(cold[k])) <= 1e-8 * max(abs(float(cold[k])), 1e-3), (k, v, float(cold[k]))
 
 
-def test_sweep_over_four_host_devices(tmp_path):
-    code = textwrap.dedent(f"""
-        import json, jax, numpy as np
-        import jaxmorph
-        from inverse.models import Bilayer2D
-        from inverse.sweep import parse_grid, run_sweep
-        assert len(jax.devices()) == 4
-        m = Bilayer2D(names=("lh",))
-        names, pts = parse_grid("lh=1.0:1.15:4")
-        recs = run_sweep(m.metrics, names, pts, "{tmp_path / 'multi.jsonl'}", batch_size=4, progress=False)
-        print(json.dumps([r["metrics"]["tip_deflection"] for r in recs]))
-    """)
-    env = dict(os.environ, PYTHONPATH=str(ROOT), XLA_FLAGS="--xla_force_host_platform_device_count=4")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    multi = json.loads(out.stdout.strip().splitlines()[-1])
-    m = Bilayer2D(names=("lh",))
-    ref = [float(m.metrics(jnp.array([v]))["tip_deflection"]) for v in np.linspace(1.0, 1.15, 4)]
-    np.testing.assert_allclose(multi, ref, rtol=1e-9, atol=1e-12)
+def test_boustrophedon_path_visits_grid_neighbours():
+    from inverse.sweep import path_order
+
+    shape = (3, 4, 2)
+    order = path_order(shape)
+    assert sorted(order.tolist()) == list(range(24))
+    idx = np.array(np.unravel_index(order, shape)).T
+    steps = np.abs(np.diff(idx, axis=0)).sum(axis=1)
+    assert np.all(steps == 1)
 
 
-# -- fitting and sensitivities ---------------------------------------------------------------
+_DASK_SWEEP = textwrap.dedent("""
+    import json, os, signal, sys
+    import jaxmorph
+    from inverse.sweep import ModelSpec, parse_grid, run_sweep
+    from distributed import Client, LocalCluster
+    from inverse.sweep import worker_env
+    if __name__ == "__main__":
+        names, pts = parse_grid("lR=0.95:1.05:5,lh=1.0:1.04:6")
+        spec = ModelSpec.of("bilayer2d", names)
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, env=worker_env(1),
+                               dashboard_address=None)
+        client = Client(cluster)
+        killed = []
+        def kill_one(recs):
+            if not killed:  # after the first chunk: SIGKILL a worker that is busy with another
+                pid = next(iter(client.run(os.getpid).values()))
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+        recs = run_sweep(spec, names, pts, sys.argv[1], client=client, chunk_size=3, on_chunk=kill_one,
+                         progress=False)
+        print(json.dumps(dict(killed=killed, n=len(recs))))
+        client.close(); cluster.close()
+""")
+
+
+def test_dask_sweep_survives_a_killed_worker(tmp_path, bilayer):
+    out = tmp_path / "dask.jsonl"
+    script = tmp_path / "d.py"
+    script.write_text(_DASK_SWEEP)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, str(script), str(out)], env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    info = json.loads(res.stdout.strip().splitlines()[-1])
+    assert info["killed"] and info["n"] == 30
+    recs = read_results(out)
+    keys = [r["key"] for r in recs]
+    assert len(keys) == 30 and len(set(keys)) == 30  # nothing lost, nothing written twice
+    assert all(r["ok"] for r in recs)
+    r = next(r for r in recs if r["params"] == {"lR": 1.0, "lh": 1.04})
+    cold = bilayer.metrics(jnp.array([1.0, 1.04]))
+    assert abs(r["metrics"]["tip_deflection"] - float(cold["tip_deflection"])) <= 1e-8 * abs(float(cold["tip_deflection"]))
+
+
 def test_gauss_newton_fit_recovers_known_stretches(bilayer):
     true = bilayer.metrics(jnp.array([0.9, 1.15]))
     targets = [Target("tip_deflection", float(true["tip_deflection"])),

@@ -17,7 +17,7 @@ from jaxmorph.solve import NewtonOptions, newton, solve
 
 def test_quadratic_convergence_shows_in_residual_history():
     mesh, p, _ = strip_arc_problem(8, 1, "tri6", kappa=1.0)
-    r = solve(p)
+    r = solve(p, steps=1, predictor=False)  # one plain Newton solve from the flat strip
     res = np.array(r.residual_history())
     assert r.converged and res[-1] <= 1e-10 * res[0]
     # in the last steps before round-off, r_{k+1} ≈ C r_k²: the order log(r_{k+1}/r_k)/log(r_k/r_{k-1}) ≈ 2

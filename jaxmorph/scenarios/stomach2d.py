@@ -48,9 +48,8 @@ from jaxmorph.materials import NearlyIncompressibleNeoHookean, NeoHookean
 from jaxmorph.mesh import Mesh, annulus
 from jaxmorph.mesh.topology import boundary_facets
 from jaxmorph.metrics.stomach import section_metrics
-from jaxmorph.scenarios.stomach3d import solve_with_predictor
 from jaxmorph.solid import solid_problem
-from jaxmorph.solve import NewtonOptions
+from jaxmorph.solve import NewtonOptions, solve
 
 
 @dataclass(frozen=True)
@@ -330,7 +329,7 @@ def run_case(case: Case2D, model: Stomach2DModel, progress=print, opts: NewtonOp
 
     t0 = time.perf_counter()
     try:
-        res = solve_with_predictor(p, opts=opts, steps=2, progress=step)
+        res = solve(p, opts=opts, steps=2, progress=step)
     except ConvergenceError as exc:
         raise ConvergenceError(f"stomach2d case {case.name}: {exc}", exc.result) from exc
     sec = time.perf_counter() - t0

@@ -51,7 +51,7 @@ from jaxmorph.materials import NearlyIncompressibleNeoHookean, NeoHookean
 from jaxmorph.mesh import Mesh, tube
 from jaxmorph.metrics.stomach import tube_metrics
 from jaxmorph.solid import solid_problem
-from jaxmorph.solve import NewtonOptions, SolveResult, solve
+from jaxmorph.solve import NewtonOptions, solve
 
 LAYERS = ("endoderm", "mesoderm")
 LEFT_REGIONS = ("endoderm_left", "mesoderm_left")
@@ -251,18 +251,6 @@ def wall_agrees(thesis_wall: str | None, ratios: dict) -> bool | None:
     raise ValueError(thesis_wall)
 
 
-# continuation with a tangent predictor
-# ----------------------------------------------------------------------------------------------
-def solve_with_predictor(problem, opts: NewtonOptions = NewtonOptions(), steps: int = 2, min_dt: float = 1e-3,
-                         max_attempts: int = 100, progress=None) -> SolveResult:
-    """:func:`jaxmorph.solve.solve` with the tangent predictor: the grown-but-undeformed tube
-    (one half grown) is under compressive prestress and its tangent indefinite, so Newton from the
-    previous solution falls back to damped steps (fig4.11: 112 iterations); from the predictor,
-    10."""
-    return solve(problem, opts=opts, steps=steps, min_dt=min_dt, max_attempts=max_attempts,
-                 progress=progress, predictor=True)
-
-
 # ----------------------------------------------------------------------------------------------
 # the model
 # ----------------------------------------------------------------------------------------------
@@ -323,7 +311,10 @@ class Stomach3DModel:
 
     def solve(self, lambdas, opts: NewtonOptions = NewtonOptions(), progress=None, steps: int = 2):
         p = self.problem(lambdas)
-        return p, solve_with_predictor(p, opts=opts, steps=steps, progress=progress)
+        # the grown-but-undeformed tube (one half grown) is prestressed and its tangent
+        # indefinite: the continuation's tangent predictor (on by default) takes fig4.11 from
+        # 112 Newton iterations to 10
+        return p, solve(p, opts=opts, steps=steps, progress=progress)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -561,7 +561,7 @@ def linear_response(problem: EnergyProblem, t=1.0, linear_solver: str | None = N
     ``linear_solver``: a backend name; default a Cholesky backend where installed (the
     stress-free tangent is SPD once rigid modes are removed), else "auto".
     """
-    from jaxmorph.solve.newton import linear_solve
+    from jaxmorph.solve.linsolve import linear_solve
 
     if tangent_at not in ("reference", "t"):
         raise ParameterError(f"tangent_at must be 'reference' or 't', got {tangent_at!r}")

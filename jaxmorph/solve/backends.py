@@ -196,6 +196,10 @@ class CheckedBackend(HostBackend):
                 f"(condition number ≥ {growth:.0e}, n = {self.pattern.n})")
         return x
 
+    def release(self) -> None:
+        self._A = None
+        super().release()
+
     def info(self) -> dict:
         """Diagnostics of the last factorisation (for benchmarks and logs)."""
         return dict(name=self.name, n=self.pattern.n, nnz=self.pattern.nnz,
@@ -232,6 +236,10 @@ class CheckedSuperLUBackend(CheckedBackend):
 
     def _raw_solve(self, b):
         return self._lu.solve(b)
+
+    def release(self):
+        self._lu = None
+        super().release()
 
 
 register_backend(CheckedSuperLUBackend)

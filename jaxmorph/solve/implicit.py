@@ -2,14 +2,21 @@
 
 At equilibrium ``∂Π/∂u (u*(θ), θ) = 0``, so ``K du* = −(∂²Π/∂u∂θ) dθ`` with ``K = ∂²Π/∂u²``.
 :func:`equilibrium` is an ``eqx.filter_custom_jvp`` whose tangent is that linear solve, written
-with ``jax.lax.custom_linear_solve(symmetric=True)`` so that JAX can transpose it: forward mode
-(``jax.jvp``, ``jax.jacfwd``), reverse mode (one adjoint solve per gradient) and Jacobians all
-work, inside ``jax.jit`` too. The tangent solve reuses the factorisation of Newton's last
-iterate by iterative refinement. The continuation path is not differentiated: a hyperelastic
+with ``jax.lax.custom_linear_solve(symmetric=True)`` (:func:`~jaxmorph.solve.linsolve.symmetric_solve`)
+so that JAX can transpose it: forward mode (``jax.jvp``, ``jax.jacfwd``), reverse mode (one
+adjoint solve per gradient) and Jacobians all work, inside ``jax.jit`` too. The tangent solve
+reuses the factors Newton left on the problem's pattern (iterative refinement), so a gradient
+costs back-substitutions, not a factorisation.
+
+The primal is the same continuation as :func:`jaxmorph.solve.solve`
+(:mod:`jaxmorph.solve.continuation`), cold or warm-started from a nearby equilibrium
+(:class:`~jaxmorph.solve.continuation.Start`). The path is not differentiated: a hyperelastic
 equilibrium does not depend on how it was reached (away from bifurcations).
 
-Every array leaf of the problem that is a float is a parameter: stretch ratios, moduli, frames,
-even the reference coordinates.
+What is differentiable: every float array leaf of the problem — stretch ratios, growth frames,
+material parameters, prescribed displacement values. The element geometry (``dNdX``, ``wdet``)
+is precomputed from the reference coordinates in numpy, so the reference ``points`` leaf does
+not carry derivatives into the energy (its tangent is zero): shape derivatives are not offered.
 """
 
 from __future__ import annotations
@@ -19,63 +26,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph.solve.krylov import csr_matvec
-from jaxmorph.solve.newton import CONVERGED, NewtonOptions, host_solver, newton
+from jaxmorph.solve.continuation import Continuation, Start, _first_phase, continuation, paths_for
+from jaxmorph.solve.linsolve import symmetric_solve
+from jaxmorph.solve.newton import NewtonOptions
 
 
-def continuation(problem, u0, opts: NewtonOptions = NewtonOptions(), steps: int = 1,
-                 min_dt: float = 1e-3, max_attempts: int = 64):
-    """Traceable growth continuation (the ``lax.while_loop`` twin of :func:`jaxmorph.solve.solve`).
+class EquilibriumStatus(eqx.Module):
+    """How :func:`equilibrium_with_status` reached its answer (arrays; vmappable)."""
 
-    Returns ``(u, converged, iterations, t_reached)``. Usable inside jit and vmap (each batch
-    member keeps its own step size).
-    """
-    def cond(s):
-        return (s["t"] < 1.0) & (s["dt"] >= min_dt) & (s["attempts"] < max_attempts)
-
-    def body(s):
-        t_try = jnp.minimum(1.0, s["t"] + s["dt"])
-        u_try, info = newton(problem, s["u"], t_try, opts)
-        ok = info["status"] == CONVERGED
-        easy = info["iterations"] <= 5
-        return dict(u=jnp.where(ok, u_try, s["u"]), t=jnp.where(ok, t_try, s["t"]),
-                    dt=jnp.where(ok, jnp.where(easy, jnp.minimum(2 * s["dt"], 1.0), s["dt"]), 0.5 * s["dt"]),
-                    attempts=s["attempts"] + 1, iterations=s["iterations"] + info["iterations"])
-
-    s = dict(u=jnp.asarray(u0, jnp.float64), t=jnp.asarray(0.0), dt=jnp.asarray(1.0 / steps),
-             attempts=jnp.asarray(0), iterations=jnp.asarray(0))
-    s = jax.lax.while_loop(cond, body, s)
-    return s["u"], s["t"] >= 1.0, s["iterations"], s["t"]
-
-
-def tangent_solve(pattern, name: str, data, b):
-    """``K(data)⁻¹ b`` as a transposable linear solve (K symmetric) that reuses host factors."""
-    def cb(data, b):
-        be = host_solver(pattern, name)
-        data = np.asarray(data)
-        b = np.asarray(b)
-        if b.ndim == 1:
-            return be.solve(data.reshape(-1), b, reuse=True)
-        # vmapped (expand_dims): several right-hand sides, data shared or per member
-        data = data.reshape(-1, pattern.nnz)
-        if data.shape[0] == 1:
-            return be.solve(data[0], b.T, reuse=True).T
-        return np.stack([be.solve(d, bi, reuse=True) for d, bi in zip(data, b)])
-
-    def host(_matvec, rhs):
-        if name == "cg":
-            from jaxmorph.solve.krylov import cg_solve
-            return cg_solve(pattern, data, rhs)
-        return jax.pure_callback(cb, jax.ShapeDtypeStruct(rhs.shape, jnp.float64), data, rhs,
-                                 vmap_method="expand_dims")
-
-    return jax.lax.custom_linear_solve(lambda x: csr_matvec(pattern, data, x), b, solve=host, symmetric=True)
+    converged: jax.Array   # bool: full growth reached
+    warm: jax.Array        # bool: reached along the warm path (no cold fallback)
+    iterations: jax.Array  # Newton iterations, all attempts
+    attempts: jax.Array    # Newton solves
+    t_reached: jax.Array   # growth time reached by the last path tried
 
 
 @eqx.filter_custom_jvp
-def _equilibrium(problem, u0, *, opts, steps, min_dt):
-    u, ok, _, t = continuation(problem, jax.lax.stop_gradient(u0), opts, steps, min_dt)
-    return u, ok
+def _equilibrium(problem, start, *, opts, policy):
+    start = None if start is None else jax.lax.stop_gradient(start)
+    paths, u0s = paths_for(problem, start)
+    out = continuation(paths, u0s, opts, policy, first_phase=_first_phase(start))
+    t = jnp.where(out.warm, 1.0, out.s)
+    return out.u, EquilibriumStatus(converged=out.converged, warm=out.warm, iterations=out.iterations,
+                                    attempts=out.attempts, t_reached=t)
 
 
 def _fill(tangent, primal):
@@ -84,11 +57,13 @@ def _fill(tangent, primal):
                         tangent, primal, is_leaf=lambda x: x is None)
 
 
-@_equilibrium.def_jvp
-def _equilibrium_jvp(primals, tangents, *, opts, steps, min_dt):
-    problem, u0 = primals
-    t_problem, _ = tangents
-    u, ok = _equilibrium(problem, u0, opts=opts, steps=steps, min_dt=min_dt)
+def _zero_tangent(x):
+    return np.zeros(np.shape(x), dtype=jax.dtypes.float0) if not jnp.issubdtype(jnp.result_type(x), jnp.inexact) \
+        else jnp.zeros_like(x)
+
+
+def _implicit_tangent(problem, t_problem, u, linear_solver):
+    """``du = −K⁻¹ (∂²Π/∂u∂θ) dθ`` at the equilibrium ``u`` of ``problem``."""
     params, static = eqx.partition(problem, eqx.is_inexact_array)
     t_params = _fill(eqx.filter(t_problem, eqx.is_inexact_array, replace=None), params)
 
@@ -97,30 +72,58 @@ def _equilibrium_jvp(primals, tangents, *, opts, steps, min_dt):
 
     _, b = jax.jvp(residual, (params,), (t_params,))  # (∂²Π/∂u∂θ) dθ
     data = jax.lax.stop_gradient(problem.hessian_values(u, 1.0))
-    du = tangent_solve(problem.pattern, opts.linear_solver, data, -b)
-    return (u, ok), (du, jnp.zeros_like(ok, dtype=jax.dtypes.float0))
+    return symmetric_solve(problem.pattern, linear_solver, data, -b)
+
+
+@_equilibrium.def_jvp
+def _equilibrium_jvp(primals, tangents, *, opts, policy):
+    problem, start = primals
+    t_problem, _ = tangents
+    u, status = _equilibrium(problem, start, opts=opts, policy=policy)
+    du = _implicit_tangent(problem, t_problem, u, opts.linear_solver)
+    return (u, status), (du, jax.tree.map(_zero_tangent, status))
+
+
+@eqx.filter_custom_jvp
+def _at_equilibrium(problem, u, *, linear_solver):
+    return jax.lax.stop_gradient(u)
+
+
+@_at_equilibrium.def_jvp
+def _at_equilibrium_jvp(primals, tangents, *, linear_solver):
+    problem, u = primals
+    t_problem, _ = tangents
+    return jax.lax.stop_gradient(u), _implicit_tangent(problem, t_problem, jax.lax.stop_gradient(u), linear_solver)
+
+
+def at_equilibrium(problem, u, opts: NewtonOptions = NewtonOptions()):
+    """``u`` — an equilibrium of ``problem`` already computed (e.g. by :func:`jaxmorph.solve.solve`
+    or :func:`equilibrium_with_status`) — as a differentiable function of the problem's float
+    leaves: derivatives come from the implicit tangent at ``u`` with no new solve (and no check
+    that ``u`` is converged: pass only converged states)."""
+    return _at_equilibrium(problem, u, linear_solver=opts.linear_solver)
 
 
 @eqx.filter_jit
-def _equilibrium_jit(problem, u0, opts, steps, min_dt):
+def _equilibrium_jit(problem, start, opts, policy):
     # jit so that eager calls (finite differences, loops) reuse one compiled solve
-    return _equilibrium(problem, u0, opts=opts, steps=steps, min_dt=min_dt)
+    return _equilibrium(problem, start, opts=opts, policy=policy)
 
 
-def equilibrium_with_status(problem, u0=None, opts: NewtonOptions = NewtonOptions(), steps: int = 1,
-                            min_dt: float = 1e-3):
-    """``(u*, converged)`` — for sweeps, where a failed point is recorded rather than raised."""
-    u0 = jnp.zeros(problem.n_free) if u0 is None else u0
-    return _equilibrium_jit(problem, u0, opts, steps, min_dt)
+def equilibrium_with_status(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptions(),
+                            policy: Continuation = Continuation()):
+    """``(u*, EquilibriumStatus)`` — for sweeps and fits, where a failed point is recorded or
+    backtracked from rather than raised. ``start``: a nearby equilibrium to path-follow from
+    (cold continuation is the fallback); it is not differentiated."""
+    return _equilibrium_jit(problem, start, opts, policy)
 
 
-def equilibrium(problem, u0=None, opts: NewtonOptions = NewtonOptions(), steps: int = 1,
-                min_dt: float = 1e-3):
+def equilibrium(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptions(),
+                policy: Continuation = Continuation()):
     """The free DOFs at equilibrium, differentiable with respect to the problem's float leaves.
 
-    ``u0`` (e.g. a previous solution) is a starting guess only; it is not differentiated.
     A solve that does not converge raises an error at run time (``eqx.error_if``), under jit too.
     """
-    u, ok = equilibrium_with_status(problem, u0, opts, steps, min_dt)
-    return eqx.error_if(u, ~ok, "equilibrium: the Newton/continuation solve did not converge "
-                                "(try more continuation steps, or check the growth and constraints)")
+    u, status = equilibrium_with_status(problem, start, opts, policy)
+    return eqx.error_if(u, ~status.converged, "equilibrium: the Newton/continuation solve did not converge "
+                                              "(try more continuation steps, or check the growth and constraints)")

@@ -15,16 +15,35 @@ from __future__ import annotations
 import abc
 import hashlib
 import threading
+import weakref
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 
+class _SolverStore:
+    """The host solvers of one pattern content (shared by equal :class:`SparsePattern` objects)."""
+
+    def __init__(self):
+        self.solvers: dict[str, "HostBackend"] = {}
+        self.lock = threading.Lock()
+
+
+#: one solver store per live pattern content; weak, so it goes when the last such pattern does
+#: (a registry of owners, not a cache: nothing here outlives the problems)
+_STORES: "weakref.WeakValueDictionary[str, _SolverStore]" = weakref.WeakValueDictionary()
+_STORES_LOCK = threading.Lock()
+
+
 class SparsePattern:
     """A fixed CSR pattern of a symmetric ``n × n`` matrix (both triangles stored).
 
-    Hashes by content, so two problems on the same mesh and constraints share compiled code.
+    Hashes by content, so two problems on the same mesh and constraints share compiled code —
+    and, since compiled code calls the solver of the pattern it was traced with, equal patterns
+    share one store of host solvers (:meth:`solver`). Their symbolic analysis and factors live as
+    long as some pattern with this content does (its problems and compiled code), and
+    :meth:`release` frees them at once.
     """
 
     def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray):
@@ -45,6 +64,28 @@ class SparsePattern:
         self.diag = np.nonzero(self.indices == rows)[0]
         if self.diag.size != self.n:
             raise ValueError("pattern lacks diagonal entries")
+        with _STORES_LOCK:
+            store = _STORES.get(self._digest)
+            if store is None:
+                store = _STORES[self._digest] = _SolverStore()
+        self._store = store  # strong: the store lives while a pattern with this content does
+
+    def solver(self, name: str | None = "auto") -> "HostBackend":
+        """The host backend ``name`` (``"auto"``: the default) on this pattern, built on first use."""
+        name = default_backend_name() if name in (None, "auto") else name
+        st = self._store
+        with st.lock:
+            if name not in st.solvers:
+                st.solvers[name] = make_backend(name, self)
+            return st.solvers[name]
+
+    def release(self) -> None:
+        """Drop every solver held for this pattern (their analysis and factors are freed)."""
+        st = self._store
+        with st.lock:
+            solvers, st.solvers = list(st.solvers.values()), {}
+        for s in solvers:
+            s.release()
 
     def __hash__(self) -> int:
         return hash(self._digest)
@@ -84,6 +125,10 @@ class HostBackend(abc.ABC):
     @abc.abstractmethod
     def _factorize(self, data: np.ndarray) -> None: ...
 
+    def release(self) -> None:
+        """Free the factors now (subclasses holding native memory free that too)."""
+        self._key = None
+
     @abc.abstractmethod
     def _solve(self, b: np.ndarray) -> np.ndarray: ...
 
@@ -122,24 +167,39 @@ class HostBackend(abc.ABC):
                 self._key = None
                 return np.full(b.shape, np.nan)
 
-    def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13):
+    def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13, backward: float = 1e-14,
+                stalled_ok: float = 1e-12):
+        """Iterative refinement on ``K(data)`` preconditioned by the held factors. Done when the
+        relative residual is below ``rtol`` or the normwise backward error
+        ``‖r‖ / (‖A‖ ‖x‖ + ‖b‖)`` below ``backward`` (what a fresh backward-stable solve gives,
+        whatever the conditioning); a stall is accepted at ``stalled_ok`` (round-off floor of
+        an ill-conditioned K), else None: the held factors are too far from K(data)."""
         key = hashlib.sha1(data.tobytes()).digest()
         x = np.asarray(self._solve(b), dtype=np.float64)
         if key == self._key:
             return x
         A = self.pattern.csr(data)
+        anorm = float(abs(A).sum(axis=1).max()) if self.pattern.nnz else 0.0
         bn = np.linalg.norm(b) or 1.0
+
+        def eta(x, r):
+            return float(np.max(np.abs(r)) / (anorm * np.max(np.abs(x)) + np.max(np.abs(b)) + 1e-300))
+
         r = b - A @ x
         rn = np.linalg.norm(r)
         for _ in range(max_iter):
-            if rn <= rtol * bn:
+            if rn <= rtol * bn or eta(x, r) <= backward:
                 self.refinements += 1
                 return x
-            x = x + self._solve(r)
-            r = b - A @ x
-            rn_new = np.linalg.norm(r)
-            if not rn_new < 0.5 * rn:  # stalled: the kept factors are too far from K(data)
+            x_new = x + self._solve(r)
+            r_new = b - A @ x_new
+            rn_new = np.linalg.norm(r_new)
+            if not rn_new < 0.5 * rn:  # stalled
+                if eta(x, r) <= stalled_ok:
+                    self.refinements += 1
+                    return x
                 return None
+            x, r, rn = x_new, r_new, rn_new
             rn = rn_new
         return None
 
@@ -156,6 +216,10 @@ class SuperLUBackend(HostBackend):
 
     def _solve(self, b):
         return self._lu.solve(b)
+
+    def release(self):
+        self._lu = None
+        super().release()
 
 
 BACKENDS: dict[str, type[HostBackend]] = {"superlu": SuperLUBackend}

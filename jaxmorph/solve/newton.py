@@ -1,25 +1,19 @@
-"""Newton's method inside JIT, with an energy line search and growth continuation.
+"""Newton's method inside JIT, with an energy line search.
 
-One Newton solve at a fixed continuation parameter ``t`` is a single compiled function
-(:func:`newton`): a ``lax.while_loop`` whose body assembles the tangent, solves through the
-linear-solver callback and backtracks on the energy. Growth continuation (:func:`solve`) drives
-``t`` from 0 to 1 in Python, cutting the step when a Newton solve fails; every call reuses the same
-compiled code because ``t`` is traced.
+One Newton solve at a fixed continuation parameter ``t`` (:func:`newton`) is a
+``lax.while_loop`` whose body assembles the tangent, solves through the one linear-solve path
+(:func:`jaxmorph.solve.linsolve.linear_solve`) and backtracks on the energy. Continuation in
+``t`` — the route from the undeformed body or from a nearby equilibrium to the solution — is
+:mod:`jaxmorph.solve.continuation`.
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jaxmorph.errors import ConvergenceError
-from jaxmorph.solve.krylov import cg_solve
-from jaxmorph.solve.linear import make_backend
+from jaxmorph.solve.linsolve import linear_solve
 
 #: status codes of one Newton solve
 CONVERGED, MAX_ITER, LINE_SEARCH_FAILED, NOT_FINITE = 0, 1, 2, 3
@@ -46,34 +40,14 @@ class NewtonOptions(eqx.Module):
     linear_solver: str = eqx.field(static=True, default="auto")
 
 
-_BACKENDS: dict = {}
-
-
-def host_solver(pattern, name: str):
-    """The (cached) host backend for ``pattern``: one per pattern keeps its analysis/factors."""
-    key = (pattern, name)
-    if key not in _BACKENDS:
-        _BACKENDS[key] = make_backend(name, pattern)
-    return _BACKENDS[key]
-
-
-def linear_solve(pattern, name: str, data, b):
-    """``K(data)⁻¹ b``: the JAX-native CG for ``name == "cg"``, else a host direct solver through
-    ``pure_callback`` (vmappable; a batch is solved sequentially on the host)."""
-    if name == "cg":
-        return cg_solve(pattern, data, b)
-
-    def cb(data, b):
-        be = host_solver(pattern, name)
-        return be.solve(np.asarray(data), np.asarray(b)).astype(np.float64)
-
-    return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
-                             vmap_method="sequential")
-
-
 @eqx.filter_jit
-def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions()):
+def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
     """Minimise ``problem.energy(·, t)`` from ``u0`` (free DOFs).
+
+    Converged when ``‖r‖ ≤ max(rtol · r_ref, atol)``; ``r_ref`` defaults to the starting residual
+    ``‖r(u0)‖``. Continuation passes the residual of the undeformed body at full growth, so that
+    a solve started close to the answer (a warm start, a good predictor) stops at the same
+    accuracy as one from far away instead of chasing ``rtol`` times a tiny start.
 
     Returns ``(u, info)`` with info = dict(status, iterations, residuals (max_iter+1,), energy,
     steps (max_iter,) line-search step lengths); unused history entries are NaN.
@@ -85,7 +59,7 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions()):
     e_scale = problem.energy_scale()
     E0, g0 = value_and_grad(u0)
     r0 = jnp.linalg.norm(g0)
-    tol = jnp.maximum(opts.rtol * r0, atol)
+    tol = jnp.maximum(opts.rtol * (r0 if r_ref is None else r_ref), atol)
     n = opts.max_iter
     hist = jnp.full(n + 1, jnp.nan).at[0].set(r0)
     steps = jnp.full(n, jnp.nan)
@@ -142,125 +116,3 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions()):
     info = dict(status=s["status"], iterations=s["k"], residuals=s["hist"], energy=s["E"], steps=s["steps"],
                 tol=tol)
     return s["u"], info
-
-
-@dataclass
-class StepRecord:
-    t: float
-    status: int
-    iterations: int
-    residuals: list
-    seconds: float
-
-
-@dataclass
-class SolveResult:
-    """Outcome of :func:`solve`: the free DOFs, per-step Newton histories and timings."""
-
-    u_free: np.ndarray
-    u: np.ndarray  # (N, dim) nodal displacements
-    converged: bool
-    energy: float
-    steps: list = field(default_factory=list)  # accepted and rejected StepRecords
-    compile_seconds: float = 0.0
-    solve_seconds: float = 0.0
-
-    @property
-    def iterations(self) -> int:
-        """Newton iterations over all attempts (rejected continuation steps included)."""
-        return int(sum(s.iterations for s in self.steps))
-
-    @property
-    def accepted(self) -> list:
-        return [s for s in self.steps if s.status == CONVERGED]
-
-    def residual_history(self) -> list:
-        """Residual norms of the last (t = 1) Newton solve."""
-        return self.accepted[-1].residuals if self.accepted else []
-
-    def summary(self) -> dict:
-        return dict(converged=self.converged, energy=self.energy, iterations=self.iterations,
-                    continuation_steps=len(self.accepted), rejected_steps=len(self.steps) - len(self.accepted),
-                    compile_seconds=self.compile_seconds, solve_seconds=self.solve_seconds,
-                    steps=[vars(s) for s in self.steps])
-
-
-@eqx.filter_jit
-def tangent_predictor(problem, u, t, dt, opts: NewtonOptions = NewtonOptions()):
-    """Euler predictor ``u + dt · du/dt`` with ``K du/dt = −∂r/∂t`` at the converged state (u, t),
-    shortened until no element inverts (falls back to ``u`` if the tangent is singular)."""
-    g_t = jax.jvp(lambda s: jax.grad(problem.energy)(u, s), (t,), (jnp.ones_like(t),))[1]
-    d = linear_solve(problem.pattern, opts.linear_solver, problem.hessian_values(u, t), -g_t)
-    d = jnp.where(jnp.all(jnp.isfinite(d)), d, 0.0)
-
-    def bad(s):
-        return (~jnp.isfinite(problem.energy(u + s * dt * d, t + dt))) & (s > 1e-3)
-
-    s = jax.lax.while_loop(bad, lambda s: 0.5 * s, jnp.asarray(1.0))
-    s = jnp.where(jnp.isfinite(problem.energy(u + s * dt * d, t + dt)), s, 0.0)
-    return u + s * dt * d
-
-
-def _record(t, info, seconds):
-    k = int(info["iterations"])
-    res = np.asarray(info["residuals"])[: k + 1]
-    return StepRecord(t=float(t), status=int(info["status"]), iterations=k,
-                      residuals=[float(x) for x in res], seconds=seconds)
-
-
-def solve(problem, u0=None, opts: NewtonOptions = NewtonOptions(), steps: int = 1, min_dt: float = 1e-3,
-          max_attempts: int = 200, progress=None, predictor: bool = False) -> SolveResult:
-    """Equilibrium of ``problem`` at full growth by continuation in ``t`` (λ^t, prescribed u × t).
-
-    Starts with ``1/steps`` increments; a failed Newton solve halves the increment (down to
-    ``min_dt``), an easy one (≤ 5 iterations) lets it grow again. With ``predictor`` each Newton
-    solve starts from the tangent (Euler) predictor instead of the last solution — worth it when
-    the grown-but-undeformed state is prestressed and its tangent indefinite (a tube grown on one
-    side: 112 → 10 iterations). Raises ConvergenceError (with the diagnostics in ``.result``) if
-    t = 1 cannot be reached.
-    """
-    u = jnp.zeros(problem.n_free) if u0 is None else jnp.asarray(u0, jnp.float64)
-    t, dt = 0.0, 1.0 / steps
-    result = SolveResult(u_free=np.asarray(u), u=None, converged=False, energy=float("nan"))
-    tic = time.perf_counter()
-    first = True
-    for _ in range(max_attempts):
-        t_try = min(1.0, t + dt)
-        t0 = time.perf_counter()
-        # t as an array: a Python float would be a static argument and recompile at every step
-        start = u
-        if predictor:
-            start = tangent_predictor(problem, u, jnp.asarray(t, jnp.float64), jnp.asarray(t_try - t, jnp.float64), opts)
-        u_try, info = newton(problem, start, jnp.asarray(t_try, jnp.float64), opts)
-        jax.block_until_ready(u_try)
-        sec = time.perf_counter() - t0
-        if first:  # the first call includes tracing and compilation (zero when cached)
-            result.compile_seconds = sec
-            first = False
-        rec = _record(t_try, info, sec)
-        result.steps.append(rec)
-        if progress is not None:
-            progress(rec)
-        if rec.status == CONVERGED:
-            u, t = u_try, t_try
-            result.energy = float(info["energy"])
-            if t >= 1.0:
-                result.converged = True
-                break
-            if rec.iterations <= 5:
-                dt = min(2 * dt, 1.0)
-        else:
-            dt = 0.5 * dt
-            if dt < min_dt:
-                break
-    result.solve_seconds = time.perf_counter() - tic
-    result.u_free = np.asarray(u)
-    result.u = np.asarray(problem.full_displacement(u, t))
-    if not result.converged:
-        last = result.steps[-1]
-        raise ConvergenceError(
-            f"Newton solve did not converge: reached t = {t:.4g} of 1 after {len(result.steps)} attempts; "
-            f"last attempt at t = {last.t:.4g}: {STATUS_TEXT.get(last.status, last.status)} after "
-            f"{last.iterations} iterations, residual history {[f'{r:.2e}' for r in last.residuals[-6:]]}",
-            result)
-    return result

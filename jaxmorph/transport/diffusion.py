@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence, Union
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
@@ -35,6 +34,9 @@ from jaxmorph.constraints import Dirichlet, prescribe
 from jaxmorph.elements import element_geometry, get_element
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.mesh import Mesh
+from jaxmorph.solve.assembly import reduced_pattern
+from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve.linsolve import symmetric_solve
 
 __all__ = [
     "FacetQuadrature",
@@ -422,8 +424,8 @@ class DiffusionOperator(eqx.Module):
     Neumann fluxes ``k`` (one per Neumann set, in ``neumann_sets`` order) and Dirichlet values
     ``g`` (one per Dirichlet node, ``dirichlet_nodes`` order). It is differentiable in all three
     (forward and reverse mode): the linear solve is a ``jax.lax.custom_linear_solve`` whose
-    forward/transpose solve is a host sparse LU through ``jax.pure_callback`` (symmetric matrix,
-    so the same factorisation serves the adjoint).
+    forward/transpose solve is the engine's host solver (:mod:`jaxmorph.solve.linsolve`; the
+    matrix is symmetric, so the same factorisation serves the adjoint).
     """
 
     Ke: jnp.ndarray  # (E, k, k) unit-diffusivity element matrices
@@ -431,8 +433,15 @@ class DiffusionOperator(eqx.Module):
     loads: jnp.ndarray  # (n_sets, N) Neumann load per unit k
     free: jnp.ndarray
     dirichlet_nodes: jnp.ndarray
+    scatter: jnp.ndarray  # (E, k·k) positions of element entries in the free-free CSR values
+    pattern: SparsePattern = eqx.field(static=True)  # of the free-free block of K
     neumann_sets: tuple = eqx.field(static=True)
     n_points: int = eqx.field(static=True)
+
+    def values(self, D):
+        """CSR values of the free-free block of ``K(D)`` on :attr:`pattern`."""
+        Ke = jnp.asarray(D)[:, None, None] * self.Ke
+        return jnp.zeros(self.pattern.nnz + 1, Ke.dtype).at[self.scatter.ravel()].add(Ke.ravel())[:-1]
 
     def stiffness_entries(self, D):
         """(rows, cols, values) of the global matrix for per-cell ``D`` (COO, duplicates summed)."""
@@ -456,24 +465,11 @@ class DiffusionOperator(eqx.Module):
         c_d = jnp.zeros(self.n_points).at[self.dirichlet_nodes].set(g)
         rhs = (f - self.matvec(D, c_d))[self.free]
 
-        def mv(x):
-            full = jnp.zeros(self.n_points, x.dtype).at[self.free].set(x)
-            return self.matvec(D, full)[self.free]
-
-        n = self.n_points
-
-        def host_solve(Dv, b, cells, Ke, free):
-            Dv, b, fr = np.asarray(Dv), np.asarray(b), np.asarray(free)
-            K = _coo(np.asarray(cells), Dv[:, None, None] * np.asarray(Ke), n)
-            return spd_solver(K[fr][:, fr])(b)
-
-        ops = (jax.lax.stop_gradient(D), self.cells, jax.lax.stop_gradient(self.Ke), self.free)
-
-        def solve_fn(_mv, b):
-            return jax.pure_callback(host_solve, jax.ShapeDtypeStruct(b.shape, jnp.float64), ops[0], b, *ops[1:],
-                                     vmap_method="sequential")
-
-        x = jax.lax.custom_linear_solve(mv, rhs, solve_fn, symmetric=True)
+        # the engine's one linear-solve path: factors held on the operator's pattern, reused by
+        # the transposed (adjoint) solve; derivatives in D through dx = −K⁻¹ dK x
+        x = symmetric_solve(self.pattern, "auto", self.values(D), rhs)
+        x = eqx.error_if(x, ~jnp.all(jnp.isfinite(x)), "diffusion: the stiffness could not be solved; is every "
+                                                         "connected part of the mesh touching a Dirichlet boundary?")
         return c_d.at[self.free].set(x)
 
     def reaction(self, D, c, k=None):
@@ -495,6 +491,8 @@ def diffusion_operator(mesh: Mesh, dirichlet_sets: Sequence, neumann_sets: Seque
     free = np.setdiff1d(np.arange(mesh.n_points), nodes)
     loads = np.stack([neumann_load(mesh, {s: 1.0}) for s in neumann_sets]) if len(neumann_sets) \
         else np.zeros((0, mesh.n_points))
+    pattern, scatter = reduced_pattern(np.asarray(mesh.cells), 1, free, mesh.n_points)
     return DiffusionOperator(Ke=jnp.asarray(element_stiffness(mesh, degree)), cells=jnp.asarray(mesh.cells),
                              loads=jnp.asarray(loads), free=jnp.asarray(free), dirichlet_nodes=jnp.asarray(nodes),
-                             neumann_sets=tuple(neumann_sets), n_points=mesh.n_points)
+                             scatter=jnp.asarray(scatter), pattern=pattern, neumann_sets=tuple(neumann_sets),
+                             n_points=mesh.n_points)

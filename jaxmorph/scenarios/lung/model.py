@@ -42,7 +42,7 @@ from jaxmorph.materials import NeoHookean
 from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh,
                                               match_nodes, roi_mesh)
 from jaxmorph.shell import fix, shell_problem, symmetry_plane
-from jaxmorph.solve import NewtonOptions, solve
+from jaxmorph.solve import Continuation, NewtonOptions, solve
 from jaxmorph.solve.implicit import equilibrium
 from jaxmorph.transport import diffusion_operator, facet_quadrature, solve_diffusion
 from jaxmorph.transport.diffusion import _edge_midpoints
@@ -233,11 +233,15 @@ class LungModel:
         lam = np.asarray(prob.growth.stretches)
         if not np.all(lam > 0):
             raise ParameterError(f"lung: the growth law gives a stretch <= 0 (min {lam.min():.3g}); lower |beta|")
-        return prob, solve(prob, opts=opts, steps=self.params.steps, predictor=True, progress=progress)
+        return prob, solve(prob, opts=opts, policy=self.policy, progress=progress)
 
-    def equilibrium(self, theta: dict, u0=None, opts: NewtonOptions = NewtonOptions()):
+    @property
+    def policy(self) -> Continuation:
+        return Continuation(steps=self.params.steps)
+
+    def equilibrium(self, theta: dict, start=None, opts: NewtonOptions = NewtonOptions()):
         """The shell's free DOFs at equilibrium, differentiable with respect to ``theta``."""
-        return equilibrium(self.problem(theta), u0, opts, steps=self.params.steps)
+        return equilibrium(self.problem(theta), start, opts, self.policy)
 
     # -- differentiable measures ---------------------------------------------------------------
     def tip_extension(self, u) -> Float[Array, ""]:

@@ -1,0 +1,388 @@
+"""The one route to an equilibrium: continuation along a path of problems, traceable.
+
+A path is a :class:`Homotopy` ``s ∈ [0, 1] ↦ problem(s)``:
+
+* **cold** (from the undeformed body): ``problem(s)`` is the problem at growth time ``t = s``
+  (stretches ``λ^s``, prescribed displacements × s), starting from ``u = 0``;
+* **warm** (from a nearby equilibrium ``u₀`` of another problem ``P₀`` on the same mesh, e.g. the
+  previous iterate of a fit or the neighbouring point of a sweep): ``problem(s)`` interpolates
+  every float parameter linearly from ``P₀`` to the target ``P₁`` at full growth. Its first
+  predictor step is exactly the first-order change ``u₀ + (∂u/∂θ) Δθ`` of the implicit tangent.
+
+:func:`continuation` walks a path with one policy (:class:`Continuation`): an Euler tangent
+predictor, Newton (:func:`jaxmorph.solve.newton.newton`) as corrector, the increment cut in half
+when Newton fails and doubled after an easy step. A warm path that cannot be followed falls back
+to the cold one, inside the same compiled loop. It is a ``lax.while_loop``: usable under
+``jit``/``vmap``, by :func:`solve` (the Python API and the CLI), by
+:func:`jaxmorph.solve.implicit.equilibrium` and by every forward model.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxmorph.errors import ConvergenceError
+from jaxmorph.solve.linsolve import linear_solve
+from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
+from jaxmorph.solve.problem import EnergyProblem
+
+#: outcomes of a continuation
+RUNNING, REACHED, STEP_TOO_SMALL, TOO_MANY_ATTEMPTS = -1, 0, 1, 2
+OUTCOME_TEXT = {REACHED: "reached full growth", STEP_TOO_SMALL: "continuation step fell below the minimum",
+                TOO_MANY_ATTEMPTS: "continuation used all its attempts"}
+
+
+def _lerp(a, b, s):
+    """Float leaves of ``a`` and ``b`` interpolated (exactly ``a``'s where they are equal)."""
+    pa, static = eqx.partition(b, eqx.is_inexact_array)
+    p0, _ = eqx.partition(a, eqx.is_inexact_array)
+    return eqx.combine(jax.tree.map(lambda x, y: x + s * (y - x), p0, pa), static)
+
+
+class Homotopy(EnergyProblem):
+    """``problem(s) = lerp(start, end, s)`` at growth time ``t0 + (1 − t0) s``.
+
+    ``Homotopy(P, P, 0)`` is growth continuation of P; ``Homotopy(P₀, P₁, 1)`` moves the
+    parameters of P₀ to those of P₁ at full growth. Both problems share mesh and constraints.
+    """
+
+    start: EnergyProblem
+    end: EnergyProblem
+    t0: Float[Array, ""]
+
+    def at(self, s) -> EnergyProblem:
+        return _lerp(self.start, self.end, s)
+
+    def time(self, s):
+        return self.t0 + (1.0 - self.t0) * s
+
+    @property
+    def pattern(self):
+        return self.end.pattern
+
+    @property
+    def n_free(self) -> int:
+        return self.end.n_free
+
+    def energy(self, u_free, t=1.0):
+        return self.at(t).energy(u_free, self.time(t))
+
+    def hessian_values(self, u_free, t=1.0):
+        return self.at(t).hessian_values(u_free, self.time(t))
+
+    def full_displacement(self, u_free, t=1.0):
+        return self.at(t).full_displacement(u_free, self.time(t))
+
+    def energy_scale(self):
+        return self.end.energy_scale()
+
+    def force_scale(self):
+        return self.end.force_scale()
+
+
+class Continuation(eqx.Module):
+    """The continuation policy. The defaults are the fast, robust choice (benchmarks/README.md):
+    the tangent predictor on, a first increment of ``1/steps`` in growth time.
+
+    Attributes:
+        steps: the first cold increment is ``1/steps`` (then adapted).
+        predictor: start each Newton solve from the Euler predictor ``u + ds · du/ds``.
+        min_step: give up when the increment would fall below this.
+        max_attempts: Newton solves over the whole path, failed ones included.
+        easy_iterations: a step that converges within this many iterations doubles the increment.
+        warm_attempts: attempts a warm path may use before the cold path takes over.
+    """
+
+    steps: int = eqx.field(static=True, default=2)
+    predictor: bool = eqx.field(static=True, default=True)
+    min_step: float = eqx.field(static=True, default=1e-3)
+    max_attempts: int = eqx.field(static=True, default=64)
+    easy_iterations: int = eqx.field(static=True, default=5)
+    warm_attempts: int = eqx.field(static=True, default=6)
+
+
+class Start(eqx.Module):
+    """A nearby equilibrium to start from: the problem it solves and its free DOFs.
+
+    ``active`` (a traced bool) lets one compiled program serve warm and cold solves:
+    ``Start.cold(problem)`` skips the warm path.
+    """
+
+    problem: EnergyProblem
+    u: Float[Array, " nf"]
+    active: Array = eqx.field(default_factory=lambda: jnp.asarray(True))
+
+    @classmethod
+    def cold(cls, problem: EnergyProblem) -> "Start":
+        return cls(problem, jnp.zeros(problem.n_free), jnp.asarray(False))
+
+
+def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions):
+    """Euler predictor ``u + ds · du/ds`` with ``K du/ds = −∂r/∂s`` at the converged (u, s),
+    shortened until no element inverts (``u`` itself if the tangent is singular). The solve
+    reuses the factors of Newton's last iterate."""
+    g_s = jax.jvp(lambda s_: jax.grad(path.energy)(u, s_), (s,), (jnp.ones_like(s),))[1]
+    d = linear_solve(path.pattern, opts.linear_solver, path.hessian_values(u, s), -g_s, reuse=True)
+    d = jnp.where(jnp.all(jnp.isfinite(d)), d, 0.0)
+
+    def inverted(a):
+        return (~jnp.isfinite(path.energy(u + a * ds * d, s + ds))) & (a > 1e-3)
+
+    a = jax.lax.while_loop(inverted, lambda a: 0.5 * a, jnp.asarray(1.0))
+    a = jnp.where(jnp.isfinite(path.energy(u + a * ds * d, s + ds)), a, 0.0)
+    return u + a * ds * d
+
+
+class Outcome(eqx.Module):
+    """What a continuation did. Per-attempt records are padded to ``max_attempts`` (NaN/−1)."""
+
+    u: Float[Array, " nf"]
+    status: Array          # REACHED, STEP_TOO_SMALL or TOO_MANY_ATTEMPTS
+    s: Array               # path parameter reached in the last phase
+    warm: Array            # True if a warm path reached s = 1 (no cold fallback)
+    attempts: Array
+    iterations: Array      # Newton iterations over all attempts
+    energy: Array
+    record_s: Array        # (A,) target s of each attempt
+    record_phase: Array    # (A,) 0 warm, 1 cold
+    record_status: Array   # (A,) Newton status
+    record_iterations: Array
+    record_residuals: Array  # (A, max_iter + 1)
+
+    @property
+    def converged(self):
+        return self.status == REACHED
+
+
+# -- progress reports from inside the compiled loop: a token (traced) picks the host-side sink
+_SINKS: dict[int, object] = {}
+_TOKENS = itertools.count(1)
+_SINKS_LOCK = threading.Lock()
+
+
+def _emit(token, *values):
+    sink = _SINKS.get(int(token))
+    if sink is not None:
+        sink(*(np.asarray(v).item() for v in values))
+
+
+def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Continuation = Continuation(),
+                 token=None, first_phase=0) -> Outcome:
+    """Walk ``paths`` (a tuple of :class:`Homotopy`, tried in order: warm first, then cold) from
+    the matching initial states ``u0s`` until one reaches ``s = 1``, starting with path
+    ``first_phase`` (traced: 1 skips the warm path). Traceable.
+
+    With ``token`` (an int registered by :func:`solve`), each attempt is reported to the host.
+    """
+    A, n_it = policy.max_attempts, opts.max_iter
+    n_phase = len(paths)
+    u_init = jnp.asarray(u0s[0], jnp.float64)
+
+    def run_phase(c, path, u0, first_ds, budget):
+        # the accuracy every Newton solve of the path aims at: rtol × the residual of the
+        # undeformed body at full growth (the same for warm and cold paths)
+        r_ref = jnp.linalg.norm(jax.grad(path.end.energy)(jnp.zeros_like(u_init), 1.0))
+
+        def cond(c):
+            return (c["status"] == RUNNING) & (c["attempts"] < budget)
+
+        def body(c):
+            s, ds = c["s"], c["ds"]
+            s_try = jnp.minimum(1.0, s + ds)
+            x0 = predictor(path, c["u"], s, s_try - s, opts) if policy.predictor else c["u"]
+            u_try, info = newton(path, x0, s_try, opts, r_ref)
+            ok = info["status"] == CONVERGED
+            easy = info["iterations"] <= policy.easy_iterations
+            k = c["attempts"]
+            s_new = jnp.where(ok, s_try, s)
+            ds_new = jnp.where(ok, jnp.where(easy, jnp.minimum(2 * ds, 1.0), ds), 0.5 * ds)
+            status = jnp.where(ok & (s_new >= 1.0), REACHED,
+                               jnp.where(~ok & (ds_new < policy.min_step), STEP_TOO_SMALL,
+                                         jnp.where(k + 1 >= A, TOO_MANY_ATTEMPTS, RUNNING)))
+            if token is not None:
+                jax.debug.callback(_emit, token, c["phase"], s_try, info["status"], info["iterations"],
+                                   ordered=True)
+            return dict(c, u=jnp.where(ok, u_try, c["u"]), s=s_new, ds=ds_new, status=status, attempts=k + 1,
+                        iterations=c["iterations"] + info["iterations"],
+                        energy=jnp.where(ok, info["energy"], c["energy"]),
+                        rs=c["rs"].at[k].set(s_try), rp=c["rp"].at[k].set(c["phase"]),
+                        rst=c["rst"].at[k].set(info["status"]), rit=c["rit"].at[k].set(info["iterations"]),
+                        rres=c["rres"].at[k].set(info["residuals"]))
+
+        c = dict(c, u=jnp.asarray(u0, jnp.float64), s=jnp.zeros(()), ds=jnp.asarray(first_ds, jnp.float64),
+                 status=jnp.full((), RUNNING))
+        return jax.lax.while_loop(cond, body, c)
+
+    if token is not None:  # execution starts: the host notes the time (compilation is over)
+        jax.debug.callback(_emit, token, -1, 0.0, -1, 0, ordered=True)
+    c = dict(u=u_init, s=jnp.zeros(()), ds=jnp.ones(()), status=jnp.full((), RUNNING),
+             attempts=jnp.zeros((), int), iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
+             phase=jnp.zeros((), int), warm=jnp.zeros((), bool),
+             rs=jnp.full(A, jnp.nan), rp=jnp.full(A, -1), rst=jnp.full(A, -1), rit=jnp.zeros(A, int),
+             rres=jnp.full((A, n_it + 1), jnp.nan))
+    if n_phase == 1:
+        c = dict(c, phase=jnp.ones((), int))
+        c = run_phase(c, paths[0], u0s[0], 1.0 / policy.steps, A)
+    else:
+        # warm then cold, one compiled copy of the loop: the phase selects the path's leaves
+        def pick(i, trees):
+            return jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), *trees)
+
+        def outer_cond(c):
+            return (c["phase"] < n_phase) & (c["status"] != REACHED) & (c["attempts"] < A)
+
+        def outer_body(c):
+            i = c["phase"]
+            path = pick(i, paths)
+            u0 = pick(i, u0s)
+            first_ds = jnp.where(i == 0, 1.0, 1.0 / policy.steps)
+            budget = jnp.where(i == 0, jnp.minimum(policy.warm_attempts, A), A)
+            c = run_phase(c, path, u0, first_ds, budget)
+            return dict(c, warm=(i == 0) & (c["status"] == REACHED), phase=jnp.where(c["status"] == REACHED, i, i + 1))
+
+        c = jax.lax.while_loop(outer_cond, outer_body, dict(c, phase=jnp.asarray(first_phase, int)))
+        # a warm phase that ran out of its budget leaves status RUNNING only if the cold one never ran
+        c = dict(c, status=jnp.where(c["status"] == RUNNING, TOO_MANY_ATTEMPTS, c["status"]))
+    return Outcome(u=c["u"], status=c["status"], s=c["s"], warm=c["warm"], attempts=c["attempts"],
+                   iterations=c["iterations"], energy=c["energy"], record_s=c["rs"], record_phase=c["rp"],
+                   record_status=c["rst"], record_iterations=c["rit"], record_residuals=c["rres"])
+
+
+def paths_for(problem: EnergyProblem, start: Start | None = None):
+    """(paths, initial states): cold growth continuation, preceded by the warm path from ``start``."""
+    cold = Homotopy(problem, problem, jnp.asarray(0.0))
+    zero = jnp.zeros(problem.n_free)
+    if start is None:
+        return (cold,), (zero,)
+    warm = Homotopy(start.problem, problem, jnp.asarray(1.0))
+    return (warm, cold), (jnp.asarray(start.u, jnp.float64), zero)
+
+
+def _first_phase(start: Start | None):
+    return 0 if start is None else jnp.where(start.active, 0, 1)
+
+
+@eqx.filter_jit
+def _solve_jit(problem, start, opts, policy, token):
+    paths, u0s = paths_for(problem, start)
+    out = continuation(paths, u0s, opts, policy, token, _first_phase(start))
+    return out, problem.full_displacement(out.u, jnp.where(out.converged, 1.0, out.s))
+
+
+# ---------------------------------------------------------------------------------------------
+# the Python API
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class StepRecord:
+    """One Newton solve of a continuation: target ``t`` (path parameter), phase, outcome."""
+
+    t: float
+    status: int
+    iterations: int
+    residuals: list
+    seconds: float
+    phase: str = "cold"
+
+
+@dataclass
+class SolveResult:
+    """Outcome of :func:`solve`: the free DOFs, per-step Newton histories and timings."""
+
+    u_free: np.ndarray
+    u: np.ndarray  # (N, dim) nodal displacements
+    converged: bool
+    energy: float
+    steps: list = field(default_factory=list)  # accepted and rejected StepRecords
+    compile_seconds: float = 0.0
+    solve_seconds: float = 0.0
+    warm: bool = False
+
+    @property
+    def iterations(self) -> int:
+        """Newton iterations over all attempts (rejected continuation steps included)."""
+        return int(sum(s.iterations for s in self.steps))
+
+    @property
+    def accepted(self) -> list:
+        return [s for s in self.steps if s.status == CONVERGED]
+
+    def residual_history(self) -> list:
+        """Residual norms of the last (t = 1) Newton solve."""
+        return self.accepted[-1].residuals if self.accepted else []
+
+    def summary(self) -> dict:
+        return dict(converged=self.converged, energy=self.energy, iterations=self.iterations,
+                    continuation_steps=len(self.accepted), rejected_steps=len(self.steps) - len(self.accepted),
+                    compile_seconds=self.compile_seconds, solve_seconds=self.solve_seconds, warm=self.warm,
+                    steps=[vars(s) for s in self.steps])
+
+
+def policy_from(policy: Continuation | None = None, **overrides) -> Continuation:
+    """``policy`` (default :class:`Continuation`) with the non-None ``overrides`` applied."""
+    policy = policy or Continuation()
+    kw = {k: v for k, v in overrides.items() if v is not None}
+    return replace(policy, **kw) if kw else policy
+
+
+def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptions(),
+          policy: Continuation | None = None, *, steps: int | None = None, predictor: bool | None = None,
+          min_dt: float | None = None, max_attempts: int | None = None, progress=None) -> SolveResult:
+    """Equilibrium of ``problem`` at full growth (see :func:`continuation`).
+
+    ``start``: a nearby equilibrium (:class:`Start`) to path-follow from; the cold continuation
+    is the fallback. ``steps``, ``predictor``, ``min_dt``, ``max_attempts`` override fields of
+    ``policy``. ``progress(StepRecord)`` is called after each Newton solve as it happens.
+    Raises ConvergenceError (with the diagnostics in ``.result``) if t = 1 cannot be reached.
+    """
+    policy = policy_from(policy, steps=steps, predictor=predictor, min_step=min_dt, max_attempts=max_attempts)
+    marks: list[float] = []
+    tic = time.perf_counter()
+
+    def sink(*values):
+        marks.append(time.perf_counter())
+        phase, t, status, iterations = values
+        if progress is not None and phase >= 0:
+            progress(StepRecord(t=float(t), status=int(status), iterations=int(iterations), residuals=[],
+                                seconds=marks[-1] - marks[-2], phase="warm" if phase == 0 else "cold"))
+
+    token = next(_TOKENS)
+    with _SINKS_LOCK:
+        _SINKS[token] = sink
+    try:
+        out, u_full = _solve_jit(problem, start, opts, policy, jnp.asarray(token))
+        out = jax.device_get(out)
+        u_full = np.asarray(u_full)
+    finally:
+        with _SINKS_LOCK:
+            _SINKS.pop(token, None)
+    toc = time.perf_counter()
+    n = int(out.attempts)
+    # marks: the start of execution (after tracing and compilation), then the end of each attempt
+    stamps = marks if len(marks) == n + 1 else [tic] * (n + 1)
+    steps = []
+    for k in range(n):
+        it = int(out.record_iterations[k])
+        sec = stamps[k + 1] - stamps[k] if k + 1 < len(stamps) else float("nan")
+        steps.append(StepRecord(t=float(out.record_s[k]), status=int(out.record_status[k]), iterations=it,
+                                residuals=[float(x) for x in out.record_residuals[k][: it + 1]], seconds=sec,
+                                phase="warm" if int(out.record_phase[k]) == 0 else "cold"))
+    result = SolveResult(u_free=np.asarray(out.u), u=u_full, converged=bool(out.status == REACHED),
+                         energy=float(out.energy), steps=steps, warm=bool(out.warm),
+                         compile_seconds=stamps[0] - tic, solve_seconds=toc - tic)
+    if not result.converged:
+        last = steps[-1]
+        raise ConvergenceError(
+            f"Newton solve did not converge: {OUTCOME_TEXT.get(int(out.status), out.status)}, reached t = "
+            f"{float(out.s):.4g} of 1 after {n} attempts; last attempt at t = {last.t:.4g}: "
+            f"{STATUS_TEXT.get(last.status, last.status)} after {last.iterations} iterations, residual history "
+            f"{[f'{r:.2e}' for r in last.residuals[-6:]]}", result)
+    return result

@@ -1,0 +1,80 @@
+"""The one path from JAX to the sparse linear solvers.
+
+Every linear solve of the engine — Newton directions, the continuation predictor, implicit
+tangents and adjoints, transport — goes through :func:`linear_solve` (or its transposable form
+:func:`symmetric_solve`). The host backend that holds a pattern's analysis and factors is owned
+by that :class:`~jaxmorph.solve.linear.SparsePattern` (``pattern.solver(name)``): it lives as
+long as the problem (and the compiled code) that holds the pattern, and ``release(problem)``
+frees its memory at once. There is no module-level cache of factorisations.
+
+Factor reuse: a solve with ``reuse=True`` (predictor, tangents, adjoints) first tries the factors
+the backend already holds — Newton's last iterate, whose tangent differs from the converged one
+by a tiny step — as the preconditioner of iterative refinement, and factorises only if that
+stalls. A solve with the same matrix values as the held factors is a plain back-substitution.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from jaxmorph.solve.krylov import cg_solve, csr_matvec
+from jaxmorph.solve.linear import SparsePattern
+
+__all__ = ["linear_solve", "symmetric_solve", "release"]
+
+
+def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Host side of the callback. ``data`` (*bd, nnz), ``b`` (*bb, n) with broadcastable leading
+    (vmap) dimensions; one matrix shared by a batch of right-hand sides is one multi-RHS solve."""
+    solver = pattern.solver(name)
+    data = np.asarray(data, np.float64)
+    b = np.asarray(b, np.float64)
+    if data.ndim == 1 and b.ndim == 1:
+        return solver.solve(data, b, reuse=reuse)
+    batch = np.broadcast_shapes(data.shape[:-1], b.shape[:-1])
+    D = data.reshape(-1, pattern.nnz)
+    B = np.broadcast_to(b, batch + b.shape[-1:]).reshape(-1, pattern.n)
+    if D.shape[0] == 1:
+        x = solver.solve(D[0], np.ascontiguousarray(B.T), reuse=reuse).T
+    else:
+        D = np.broadcast_to(data, batch + data.shape[-1:]).reshape(-1, pattern.nnz)
+        x = np.stack([solver.solve(d, bi, reuse=reuse) for d, bi in zip(D, B)])
+    return np.ascontiguousarray(x).reshape(batch + (pattern.n,))
+
+
+def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
+                 reuse: bool = False) -> Float[Array, " n"]:
+    """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
+
+    ``name``: ``"cg"`` for the JAX-native conjugate gradients, else a host backend name (or
+    ``"auto"``) called through one ``jax.pure_callback``. Vmappable: a batch of right-hand sides
+    with one matrix is one multi-RHS back-substitution. A failed factorisation returns NaN (the
+    backend keeps the reason in ``last_error``), which Newton reports as a singular tangent.
+    """
+    if name == "cg":
+        return cg_solve(pattern, data, b)
+
+    def cb(data, b):
+        return _host_solve(pattern, name, reuse, data, b)
+
+    return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
+                             vmap_method="expand_dims")
+
+
+def symmetric_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"],
+                    b: Float[Array, " n"]) -> Float[Array, " n"]:
+    """:func:`linear_solve` with reuse of held factors, as a ``custom_linear_solve`` that JAX can
+    differentiate (in ``b`` and in ``data``: ``dx = −K⁻¹ dK x``) and transpose (K symmetric)."""
+    held = jax.lax.stop_gradient(data)
+    return jax.lax.custom_linear_solve(lambda x: csr_matvec(pattern, data, x), b,
+                                       solve=lambda _mv, rhs: linear_solve(pattern, name, held, rhs, reuse=True),
+                                       symmetric=True)
+
+
+def release(obj) -> None:
+    """Free the factorisations held for ``obj`` (a problem with a ``pattern``, or a pattern)."""
+    pattern = obj if isinstance(obj, SparsePattern) else obj.pattern
+    pattern.release()

@@ -1,0 +1,111 @@
+"""The one equilibrium route: warm starts, fallback to cold, factor ownership and reuse."""
+
+import gc
+import weakref
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmorph  # noqa: F401
+from jaxmorph.constraints import fix, symmetry
+from jaxmorph.materials import NeoHookean
+from jaxmorph.mesh import rectangle
+from jaxmorph.solid import solid_problem
+from jaxmorph.solve import Start, solve
+from jaxmorph.solve.implicit import at_equilibrium, equilibrium, equilibrium_with_status
+from jaxmorph.solve.linsolve import release
+
+MESH = rectangle(12, 2, (1.0, 0.1), "tri6")
+LOW = np.asarray(MESH.points[MESH.cells[:, :3], 1].mean(axis=1) < 0.05)
+
+
+def bilayer(lam: float):
+    """A cantilevered bilayer strip whose lower layer grows by ``lam`` along x (it curls)."""
+    s = np.ones((MESH.n_cells, 3))
+    s[LOW, 0] = lam
+    return solid_problem(MESH, NeoHookean.from_E_nu(1.0, 0.3), [symmetry("left", 0), fix(np.array([0]), 1)],
+                         stretches=s)
+
+
+def test_warm_start_equals_cold_solve_and_costs_less():
+    p0 = bilayer(1.05)
+    r0 = solve(p0)
+    for lam in (1.06, 1.07, 1.08):
+        p = bilayer(lam)
+        cold = solve(p)
+        warm = solve(p, start=Start(p0, r0.u_free))
+        assert warm.converged and warm.warm
+        assert warm.iterations < cold.iterations
+        scale = np.abs(cold.u).max()
+        assert np.abs(warm.u - cold.u).max() <= 1e-8 * scale, (lam, np.abs(warm.u - cold.u).max() / scale)
+
+
+def test_warm_path_that_cannot_be_followed_falls_back_to_cold():
+    """Start 'near' an equilibrium of a wildly different problem, from a nonsense state: the warm
+    path fails and the cold continuation still delivers the right answer."""
+    p = bilayer(1.08)
+    far = bilayer(3.0)
+    garbage = jnp.asarray(np.random.default_rng(0).normal(scale=0.3, size=p.n_free))
+    r = solve(p, start=Start(far, garbage))
+    ref = solve(p)
+    assert r.converged and not r.warm
+    assert any(s.phase == "warm" for s in r.steps) and r.steps[-1].phase == "cold"
+    assert np.abs(r.u - ref.u).max() <= 1e-8 * np.abs(ref.u).max()
+    u, status = equilibrium_with_status(p, Start(far, garbage))
+    assert bool(status.converged) and not bool(status.warm)
+    np.testing.assert_allclose(np.asarray(u), ref.u_free, atol=1e-8 * np.abs(ref.u).max())
+
+
+def test_cold_start_flag_skips_the_warm_path():
+    p = bilayer(1.05)
+    u, status = equilibrium_with_status(p, Start.cold(p))
+    u_ref, s_ref = equilibrium_with_status(p)
+    assert bool(status.converged) and not bool(status.warm)
+    assert int(status.iterations) == int(s_ref.iterations)
+    np.testing.assert_allclose(np.asarray(u), np.asarray(u_ref), rtol=0, atol=1e-14)
+
+
+def test_progress_is_reported_per_newton_solve():
+    seen = []
+    r = solve(bilayer(1.05), progress=seen.append)
+    assert [(s.t, s.iterations) for s in seen] == [(s.t, s.iterations) for s in r.steps]
+    assert all(s.seconds >= 0 for s in seen)
+
+
+def test_the_pattern_owns_the_factors_and_the_adjoint_reuses_them():
+    p = bilayer(1.05)
+    u = equilibrium(p)
+    backend = p.pattern.solver("auto")
+    n_fact = backend.factorizations
+    assert n_fact > 0
+
+    def tip(lam):
+        q = p.with_stretches(p.growth.stretches ** lam)
+        return q.full_displacement(at_equilibrium(q, u))[-1, 1]
+
+    g = jax.grad(tip)(1.0)
+    assert np.isfinite(float(g)) and float(g) != 0.0
+    assert backend.factorizations == n_fact  # the adjoint solve reused Newton's factors
+    ref = weakref.ref(backend)
+    release(p)
+    assert p.pattern.solver("auto") is not backend  # released: a fresh solver on next use
+    del backend
+    gc.collect()
+    assert ref() is None
+
+
+@pytest.mark.parametrize("lam", [1.04])
+def test_gradient_through_warm_started_equilibrium_matches_cold(lam):
+    p0 = bilayer(1.03)
+    u0 = equilibrium(p0)
+
+    def tip(x, start):
+        q = p0.with_stretches(p0.growth.stretches ** x)
+        return q.full_displacement(equilibrium(q, start))[-1, 1]
+
+    x = jnp.log(lam) / jnp.log(1.03)
+    g_cold = jax.grad(lambda x: tip(x, None))(x)
+    g_warm = jax.grad(lambda x: tip(x, Start(p0, u0)))(x)
+    np.testing.assert_allclose(float(g_warm), float(g_cold), rtol=1e-8)
