@@ -13,6 +13,9 @@ R = HERE / "results"
 START, END = "<!-- tables:start -->", "<!-- tables:end -->"
 
 
+GRID = "lz=1.0:1.3:8,lr=0.8:1.0:8"
+
+
 def load(name):
     p = R / name
     return json.loads(p.read_text()) if p.exists() else None
@@ -88,14 +91,51 @@ def main():
             ["matrix", "DOFs", "backend", "analysis s", "factor s (min)", "solve s", "rel. residual", "RSS + MB",
              "load avg"],
             rows) + "\n\n" + env_line(d))
-    for name in sorted(R.glob("inverse_*.json")):
-        d = json.loads(name.read_text())
-        rows = [[r["model"], r["dofs"], r["forward_s"], r["forward_plus_gradient_s"], r["gradient_extra_ratio"],
-                 r["sweep_points"], r["sweep_batched_s"], r["sweep_loop_s"], r["sweep_batched_over_loop"]]
-                for r in d["rows"]]
-        parts.append(f"### Gradients and sweeps ({name.stem})\n\n" + table(
-            ["model", "DOFs", "forward s", "forward+gradient s", "gradient extra / forward", "points",
-             "batched (vmap) s", "loop s", "batched / loop"], rows) + "\n\n" + env_line(d))
+    d = load("inverse.json")
+    if d:
+        rows = []
+        g = d.get("gradient")
+        if g:
+            rows.append(["jax.grad of the bending angle through the equilibrium",
+                         f"forward {fmt(g['forward_s'])} s, forward + gradient {fmt(g['forward_plus_gradient_s'])} s",
+                         f"extra {fmt(g['gradient_extra_ratio'])} × forward", "≤ 0.15×", g["load_average"][0]])
+        lo, sw = d.get("loop"), d.get("sweep")
+        if lo and sw:
+            default = sw["default"]
+            rows.append([f"64-point sweep `{GRID}`, default flags, whole command (cache filled)",
+                         f"{fmt(default['seconds'])} s ({default['warm']}/{default['points']} path-followed, "
+                         f"median {fmt(default['median_iterations'])} Newton its/point); loop of 64 cold "
+                         f"metrics(θ): {fmt(lo['seconds'])} s",
+                         f"loop / sweep = {fmt(lo['seconds'] / default['seconds'])}×", "≥ 3×", sw["load_average"][0]])
+            rows.append(["same sweep, first run with an empty compilation cache",
+                         f"{fmt(sw['default_first_run_empty_cache_s'])} s",
+                         f"loop / sweep = {fmt(lo['seconds'] / sw['default_first_run_empty_cache_s'])}×", "–",
+                         sw["load_average"][0]])
+            w1, w2 = sw["workers1_threads1"], sw["workers2_threads1"]
+            rows.append(["`--workers 2 --threads 1` vs `--workers 1 --threads 1`",
+                         f"{fmt(w2['seconds'])} s vs {fmt(w1['seconds'])} s",
+                         f"{fmt(sw['workers2_over_workers1_speedup'])}×", "≥ 1.7×", sw["load_average"][0]])
+        f = d.get("fit")
+        if f:
+            a = f["after_compilation"]
+            rows.append(["Gauss–Newton fit to (endoderm ratio, mesoderm ratio, bending angle) of λ* = "
+                         + ", ".join(f"{v:g}" for v in f["truth"]),
+                         f"{fmt(a['seconds'])} s after compilation ({fmt(f['first_run']['seconds'])} s first), "
+                         f"{a['solver_calls']} solves, {a['steps']} steps ({a['stop']})",
+                         f"max rel. error of λ {fmt(a['max_rel_error'])}", "≤ 15 s, 1e-6", f["load_average"][0]])
+        se = d.get("sensitivity")
+        if se:
+            rows.append(["`jaxmorph sensitivity --scenario fig4.22` (3 params × 5 metrics)",
+                         f"Jacobian {fmt(se['jacobian_s'])} s on a compiled forward of {fmt(se['compiled_forward_s'])} s",
+                         f"(forward + Jacobian) / forward = {fmt(se['forward_plus_jacobian_over_forward'])}×",
+                         "≤ 3×", se["load_average"][0]])
+        be = d.get("beam")
+        if be:
+            rows.append([f"bilayer beam, {be['dofs']} DOFs, default `solve(problem)`",
+                         f"{be['iterations']} Newton its, {be['continuation_steps']} steps, {fmt(be['solve_s'])} s",
+                         f"{be['iterations']} its", "≤ 45", be["load_average"][0]])
+        parts.append("### The inverse loop (coarse 3D stomach, 11,025 DOFs; `bench_inverse.py`)\n\n" + table(
+            ["measure", "measured", "result", "goal", "load avg (1 min)"], rows) + "\n\n" + env_line(d))
     d = load("fit.json")
     if d and "recovery" in d:
         r = d["recovery"]

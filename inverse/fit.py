@@ -305,11 +305,13 @@ CONVERGED_STOPS = {"tol", "ftol", "xtol", "gtol"}
 
 
 def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[dict] | None = None,
-        method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-14, lr: float = 0.02,
+        method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-24, lr: float = 0.02,
         group: str = "left", progress=print, ftol: float = 1e-6) -> dict:
     """Fit ``params`` of ``model`` minimising ½‖r‖², ``r = residual_fn(theta, u)`` at the
     equilibrium u (see :func:`metric_residual`, :func:`shape_residual`).
 
+    ``tol``: stop when the loss is below it (1e-24: clean data are fitted down to the solver's
+    accuracy, ~1e-10 relative in each metric; a misfit floor stops on ``ftol`` instead).
     ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. ``ftol``:
     Gauss–Newton stops after two steps in a row that lower the loss by less than this fraction.
     ``lr``: Adam's learning rate. Each forward solve is warm-started from the last accepted

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from distributed.diagnostics.plugin import WorkerPlugin
 
 from jaxmorph.errors import ParameterError
 from jaxmorph.io.records import atomic_write_text
@@ -198,8 +199,9 @@ def _repair(path: Path) -> None:
 # the driver
 # ---------------------------------------------------------------------------------------------
 def default_chunk_size(n_points: int, workers: int) -> int:
-    """About four chunks per worker (load balance), 4–32 points each (each chunk starts cold)."""
-    return int(min(32, max(4, -(-n_points // (4 * max(workers, 1))))))
+    """About two chunks per worker (each chunk starts cold; equal chunks balance the load),
+    4–32 points each."""
+    return int(min(32, max(4, -(-n_points // (2 * max(workers, 1))))))
 
 
 def worker_env(threads: int) -> dict:
@@ -214,12 +216,36 @@ def worker_env(threads: int) -> dict:
     return env
 
 
+class PinCores(WorkerPlugin):
+    """Dask worker plugin: worker k of a local cluster runs on cores [k·t, (k+1)·t) (mod the
+    cores this process may use). XLA's CPU client sizes its thread pool from the process's CPU
+    affinity, MKL and OpenMP from the environment; without pinning, N one-thread workers still
+    start N XLA thread pools of every core each and oversubscribe them."""
+
+    name = "jaxmorph-pin-cores"
+
+    def __init__(self, threads: int, cores: Sequence[int]):
+        self.threads, self.cores = int(threads), list(cores)
+
+    def setup(self, worker):
+        try:
+            k = int(worker.name)
+        except (TypeError, ValueError):  # not a LocalCluster worker: leave it alone
+            return
+        n = len(self.cores)
+        os.sched_setaffinity(0, {self.cores[(k * self.threads + i) % n] for i in range(self.threads)})
+
+
 def local_cluster(workers: int, threads: int = 1):
-    """An in-process Dask ``LocalCluster`` of ``workers`` processes × ``threads`` threads."""
+    """An in-process Dask ``LocalCluster`` of ``workers`` processes × ``threads`` threads; returns
+    (cluster, plugin to register: pins each worker to its own cores when they suffice)."""
     from distributed import LocalCluster
 
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=worker_env(threads),
-                        dashboard_address=None, silence_logs=40)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=worker_env(threads),
+                           dashboard_address=None, silence_logs=40)
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    pin = PinCores(threads, cores) if cores and workers * threads <= len(cores) else None
+    return cluster, pin
 
 
 def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool = False, progress: bool = True,
@@ -273,9 +299,12 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
 
             own_cluster = None
             if client is None:
+                pin = None
                 if scheduler is None:
-                    own_cluster = local_cluster(workers, threads)
+                    own_cluster, pin = local_cluster(workers, threads)
                 client = Client(scheduler or own_cluster, set_as_default=False)
+                if pin is not None:
+                    client.register_plugin(pin)
             try:
                 futures = {client.submit(run_chunk, model, points[idx], pure=False): idx for idx in chunks}
                 for fut in as_completed(list(futures), loop=client.loop):

@@ -200,6 +200,10 @@ class CheckedBackend(HostBackend):
         self._A = None
         super().release()
 
+    def _apply_factors(self, b):
+        b = np.asarray(b, dtype=np.float64)
+        return np.asarray(self._raw_solve(b), dtype=np.float64).reshape(b.shape)
+
     def info(self) -> dict:
         """Diagnostics of the last factorisation (for benchmarks and logs)."""
         return dict(name=self.name, n=self.pattern.n, nnz=self.pattern.nnz,

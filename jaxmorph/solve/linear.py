@@ -129,6 +129,10 @@ class HostBackend(abc.ABC):
         """Free the factors now (subclasses holding native memory free that too)."""
         self._key = None
 
+    def _apply_factors(self, b: np.ndarray) -> np.ndarray:
+        """The held factors applied to ``b`` (a refinement step: no checks of its own)."""
+        return self._solve(b)
+
     @abc.abstractmethod
     def _solve(self, b: np.ndarray) -> np.ndarray: ...
 
@@ -141,13 +145,15 @@ class HostBackend(abc.ABC):
             self._key = key
             self.factorizations += 1
 
-    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False) -> np.ndarray:
+    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False, rtol: float | None = None) -> np.ndarray:
         """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m).
 
         With ``reuse``, a factorisation of *other* values is kept and used as a preconditioner
         for iterative refinement on ``K(data)`` (the adjoint/tangent solve at the converged state
         reuses the factors of Newton's last iterate, whose tangent differs from the converged one
-        by the last, tiny step); only if refinement stalls is ``K(data)`` factorised.
+        by the last, tiny step); only if refinement stalls is ``K(data)`` factorised. ``rtol``
+        (with ``reuse``): the relative residual that suffices — an inexact Newton direction
+        (lagged factors) — reached within a few refinement steps or else refactorised.
         """
         b = np.asarray(b, dtype=np.float64)
         data = np.ascontiguousarray(data, dtype=np.float64)
@@ -157,7 +163,8 @@ class HostBackend(abc.ABC):
             # ``solve`` raises ConvergenceError instead of continuing on a wrong direction.
             try:
                 if reuse and self._key is not None:
-                    x = self._refine(data, b)
+                    x = self._refine(data, b) if rtol is None else \
+                        self._refine(data, b, max_iter=6, rtol=max(float(rtol), 1e-13))
                     if x is not None:
                         return x
                 self.factorize(data)
@@ -191,7 +198,7 @@ class HostBackend(abc.ABC):
             if rn <= rtol * bn or eta(x, r) <= backward:
                 self.refinements += 1
                 return x
-            x_new = x + self._solve(r)
+            x_new = x + self._apply_factors(r)
             r_new = b - A @ x_new
             rn_new = np.linalg.norm(r_new)
             if not rn_new < 0.5 * rn:  # stalled

@@ -26,12 +26,17 @@ from jaxmorph.solve.linear import SparsePattern
 __all__ = ["linear_solve", "symmetric_solve", "release"]
 
 
-def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray, b: np.ndarray,
+                rtol=None) -> np.ndarray:
     """Host side of the callback. ``data`` (*bd, nnz), ``b`` (*bb, n) with broadcastable leading
     (vmap) dimensions; one matrix shared by a batch of right-hand sides is one multi-RHS solve."""
     solver = pattern.solver(name)
     data = np.asarray(data, np.float64)
     b = np.asarray(b, np.float64)
+    if rtol is not None:  # an inexact solve (lagged factors) is enough
+        rtol = float(np.max(rtol))
+        if data.ndim == 1 and b.ndim == 1:
+            return solver.solve(data, b, reuse=True, rtol=rtol)
     if data.ndim == 1 and b.ndim == 1:
         return solver.solve(data, b, reuse=reuse)
     batch = np.broadcast_shapes(data.shape[:-1], b.shape[:-1])
@@ -46,22 +51,31 @@ def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray
 
 
 def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
-                 reuse: bool = False) -> Float[Array, " n"]:
+                 reuse: bool = False, rtol=None) -> Float[Array, " n"]:
     """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
 
     ``name``: ``"cg"`` for the JAX-native conjugate gradients, else a host backend name (or
     ``"auto"``) called through one ``jax.pure_callback``. Vmappable: a batch of right-hand sides
     with one matrix is one multi-RHS back-substitution. A failed factorisation returns NaN (the
     backend keeps the reason in ``last_error``), which Newton reports as a singular tangent.
+    ``rtol`` (a traced scalar): an inexact solve suffices — refinement with the factors held
+    from an earlier matrix until the relative residual is below it, refactorising only if that
+    does not happen within a few steps (lagged-factor Newton).
     """
     if name == "cg":
         return cg_solve(pattern, data, b)
+    if rtol is None:
+        def cb(data, b):
+            return _host_solve(pattern, name, reuse, data, b)
 
-    def cb(data, b):
-        return _host_solve(pattern, name, reuse, data, b)
+        return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
+                                 vmap_method="expand_dims")
 
-    return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
-                             vmap_method="expand_dims")
+    def cb_inexact(data, b, rtol):
+        return _host_solve(pattern, name, True, data, b, rtol)
+
+    return jax.pure_callback(cb_inexact, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
+                             jnp.asarray(rtol, jnp.float64), vmap_method="expand_dims")
 
 
 def symmetric_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"],

@@ -38,6 +38,13 @@ class NewtonOptions(eqx.Module):
     c1: float = eqx.field(static=True, default=1e-4)
     #: "auto" (fastest installed direct solver), a backend name, or "cg" (JAX-native)
     linear_solver: str = eqx.field(static=True, default="auto")
+    #: inexact Newton with lagged factors: solve each direction to the relative residual
+    #: ``min(forcing, ‖r‖/r_ref)`` by refinement with the factors already held (from the last
+    #: iterate, step or nearby solve), refactorising only when that fails. The outer test is
+    #: unchanged. Off (``None``, a factorisation per iteration) by default: on 2 cores it halved
+    #: the factorisations of warm sweep points but not their time, and slowed the beam 1.6x
+    #: (benchmarks/README.md, "lagged factors").
+    forcing: float | None = eqx.field(static=True, default=None)
 
 
 @eqx.filter_jit
@@ -59,7 +66,8 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
     e_scale = problem.energy_scale()
     E0, g0 = value_and_grad(u0)
     r0 = jnp.linalg.norm(g0)
-    tol = jnp.maximum(opts.rtol * (r0 if r_ref is None else r_ref), atol)
+    r_scale = r0 if r_ref is None else r_ref
+    tol = jnp.maximum(opts.rtol * r_scale, atol)
     n = opts.max_iter
     hist = jnp.full(n + 1, jnp.nan).at[0].set(r0)
     steps = jnp.full(n, jnp.nan)
@@ -71,7 +79,12 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
     def body(s):
         u, E, g, k = s["u"], s["E"], s["g"], s["k"]
         data = problem.hessian_values(u, t)
-        d = linear_solve(problem.pattern, opts.linear_solver, data, -g)
+        if opts.forcing is None:
+            d = linear_solve(problem.pattern, opts.linear_solver, data, -g)
+        else:
+            # superlinear: the forcing term falls with the residual (Eisenstat–Walker-like)
+            eta = jnp.clip(jnp.linalg.norm(g) / jnp.where(r_scale > 0, r_scale, 1.0), 1e-13, opts.forcing)
+            d = linear_solve(problem.pattern, opts.linear_solver, data, -g, rtol=eta)
         slope = jnp.dot(g, d)
         # An indefinite tangent can give an ascent direction: fall back to steepest descent
         # scaled to the Newton step's length.
