@@ -40,7 +40,30 @@ def deformation_gradient(ue: Float[Array, "k d"], dNdX: Float[Array, "Q k d"]) -
 
 
 def _broadcast_material(material: Material, n_cells: int) -> Material:
-    return jax.tree.map(lambda p: jnp.broadcast_to(jnp.asarray(p, dtype=jnp.float64), (n_cells,)), material)
+    """Every material parameter as one value per cell; a scalar or an (E,) array is accepted."""
+    def one(path, p):
+        a = jnp.asarray(p, dtype=jnp.float64)
+        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] not in (1, n_cells)):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            raise ParameterError(f"material parameter {name!r} has shape {a.shape}: give one value or one per "
+                                 f"cell ({n_cells},)")
+        return jnp.broadcast_to(a, (n_cells,))
+
+    return jax.tree_util.tree_map_with_path(one, material)
+
+
+def _per_point(name: str, value, E: int, Q: int, tail: tuple) -> jnp.ndarray:
+    """``value`` of shape tail, (E,)+tail or (E, Q)+tail broadcast to (E, Q)+tail; else an error."""
+    a = jnp.asarray(value, jnp.float64)
+    shapes = [tail, (E,) + tail, (E, Q) + tail]
+    if a.shape == tail:
+        return jnp.broadcast_to(a, (E, Q) + tail)
+    if a.shape == (E,) + tail:
+        return jnp.broadcast_to(a[:, None], (E, Q) + tail)
+    if a.shape == (E, Q) + tail:
+        return a
+    raise ParameterError(f"{name} has shape {a.shape}; expected one of {shapes} "
+                         f"(E = {E} cells, Q = {Q} quadrature points)")
 
 
 class SolidProblem(EnergyProblem):
@@ -178,16 +201,8 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
         raise ParameterError("every DOF is constrained: nothing to solve")
     pattern, scatter = reduced_pattern(mesh.cells, mesh.dim, cons.free, cons.n_dofs)
 
-    stretches = jnp.ones(3) if stretches is None else jnp.asarray(stretches, jnp.float64)
-    if stretches.ndim == 1:
-        stretches = jnp.broadcast_to(stretches, (E, Q, 3))
-    elif stretches.ndim == 2:
-        stretches = jnp.broadcast_to(stretches[:, None, :], (E, Q, 3))
-    frames = cartesian_frames(E, Q) if frames is None else jnp.asarray(frames, jnp.float64)
-    if frames.ndim == 2:
-        frames = jnp.broadcast_to(frames, (E, Q, 3, 3))
-    elif frames.ndim == 3:
-        frames = jnp.broadcast_to(frames[:, None], (E, Q, 3, 3))
+    stretches = _per_point("stretches", jnp.ones(3) if stretches is None else stretches, E, Q, (3,))
+    frames = cartesian_frames(E, Q) if frames is None else _per_point("frames", frames, E, Q, (3, 3))
     growth = Growth(frames=frames, stretches=stretches)
 
     return SolidProblem(

@@ -109,3 +109,21 @@ def test_gradient_through_warm_started_equilibrium_matches_cold(lam):
     g_cold = jax.grad(lambda x: tip(x, None))(x)
     g_warm = jax.grad(lambda x: tip(x, Start(p0, u0)))(x)
     np.testing.assert_allclose(float(g_warm), float(g_cold), rtol=1e-8)
+
+
+def test_a_continuation_that_keeps_failing_stops_early_with_its_reason():
+    """A strip asked to grow 50-fold in one layer cannot reach full growth: the solve must stop
+    after a bounded number of failed steps (not crawl to the minimum step) and say why."""
+    from jaxmorph.errors import ConvergenceError
+    from jaxmorph.solve import Continuation
+    from jaxmorph.solve.newton import STAGNATED
+
+    p = bilayer(50.0)
+    with pytest.raises(ConvergenceError, match="too many failed continuation steps|fell below") as exc:
+        solve(p)
+    res = exc.value.result
+    failed = [s for s in res.steps if s.status != 0]
+    assert len(failed) <= Continuation().max_failures
+    assert all(s.iterations <= 30 for s in res.steps)
+    # circling Newton solves are cut short by the stagnation test, not run to max_iter
+    assert any(s.status == STAGNATED and s.iterations < 30 for s in failed), [(s.status, s.iterations) for s in failed]

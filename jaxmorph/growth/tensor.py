@@ -18,6 +18,10 @@ from jaxmorph.errors import ParameterError
 from jaxmorph.materials.base import is_concrete
 
 
+#: largest |QᵀQ − I| accepted for a growth frame
+FRAME_TOL = 1e-8
+
+
 class Growth(eqx.Module):
     """Growth at every quadrature point.
 
@@ -38,8 +42,18 @@ class Growth(eqx.Module):
             if not np.all(s > 0):
                 e = int(np.argwhere(~(s > 0))[0][0])
                 raise ParameterError(f"growth stretch ratio λ must be > 0, got {s.min():g} (cell {e})")
-        if is_concrete(self.frames) and not np.all(np.isfinite(np.asarray(self.frames))):
-            raise ParameterError("growth frames contain NaN/inf")
+        if is_concrete(self.frames):
+            Q = np.asarray(self.frames)
+            if not np.all(np.isfinite(Q)):
+                raise ParameterError("growth frames contain NaN/inf")
+            # G = Q diag(λ) Qᵀ is a stretch by λ only for orthonormal Q; 2·I would silently grow
+            # the body by λ·4 (tested)
+            err = np.abs(np.einsum("...ki,...kj->...ij", Q, Q) - np.eye(3)).max(axis=(-2, -1))
+            if err.size and err.max() > FRAME_TOL:
+                e = np.unravel_index(int(np.argmax(err)), err.shape)
+                raise ParameterError(f"growth frames must be orthonormal (QᵀQ = I): |QᵀQ − I| = {err.max():.3g} at "
+                                     f"cell {int(e[0])}" + (f", quadrature point {int(e[1])}" if len(e) > 1 else "")
+                                     + "; normalise the frame columns")
 
     def at(self, t=1.0):
         """(G, G⁻¹, det G) at continuation parameter ``t``; shapes (E,Q,3,3), (E,Q,3,3), (E,Q)."""

@@ -36,9 +36,10 @@ from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
 
 #: outcomes of a continuation
-RUNNING, REACHED, STEP_TOO_SMALL, TOO_MANY_ATTEMPTS = -1, 0, 1, 2
+RUNNING, REACHED, STEP_TOO_SMALL, TOO_MANY_ATTEMPTS, TOO_MANY_FAILURES = -1, 0, 1, 2, 3
 OUTCOME_TEXT = {REACHED: "reached full growth", STEP_TOO_SMALL: "continuation step fell below the minimum",
-                TOO_MANY_ATTEMPTS: "continuation used all its attempts"}
+                TOO_MANY_ATTEMPTS: "continuation used all its attempts",
+                TOO_MANY_FAILURES: "too many failed continuation steps"}
 
 
 def _lerp(a, b, s):
@@ -100,6 +101,8 @@ class Continuation(eqx.Module):
         max_attempts: Newton solves over the whole path, failed ones included.
         easy_iterations: a step that converges within this many iterations doubles the increment.
         warm_attempts: attempts a warm path may use before the cold path takes over.
+        max_failures: give up after this many failed Newton solves on one path (a continuation
+            that keeps failing is not going to reach full growth; fail fast).
     """
 
     steps: int = eqx.field(static=True, default=2)
@@ -108,6 +111,7 @@ class Continuation(eqx.Module):
     max_attempts: int = eqx.field(static=True, default=64)
     easy_iterations: int = eqx.field(static=True, default=5)
     warm_attempts: int = eqx.field(static=True, default=6)
+    max_failures: int = eqx.field(static=True, default=6)
 
 
 class Start(eqx.Module):
@@ -205,13 +209,16 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
             k = c["attempts"]
             s_new = jnp.where(ok, s_try, s)
             ds_new = jnp.where(ok, jnp.where(easy, jnp.minimum(2 * ds, 1.0), ds), 0.5 * ds)
+            failures = c["failures"] + jnp.where(ok, 0, 1)
             status = jnp.where(ok & (s_new >= 1.0), REACHED,
                                jnp.where(~ok & (ds_new < policy.min_step), STEP_TOO_SMALL,
-                                         jnp.where(k + 1 >= A, TOO_MANY_ATTEMPTS, RUNNING)))
+                                         jnp.where(failures >= policy.max_failures, TOO_MANY_FAILURES,
+                                                   jnp.where(k + 1 >= A, TOO_MANY_ATTEMPTS, RUNNING))))
             if token is not None:
                 jax.debug.callback(_emit, token, c["phase"], s_try, info["status"], info["iterations"],
                                    ordered=True)
             return dict(c, u=jnp.where(ok, u_try, c["u"]), s=s_new, ds=ds_new, status=status, attempts=k + 1,
+                        failures=failures,
                         iterations=c["iterations"] + info["iterations"],
                         energy=jnp.where(ok, info["energy"], c["energy"]),
                         rs=c["rs"].at[k].set(s_try), rp=c["rp"].at[k].set(c["phase"]),
@@ -219,13 +226,14 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                         rres=c["rres"].at[k].set(info["residuals"]))
 
         c = dict(c, u=jnp.asarray(u0, jnp.float64), s=jnp.zeros(()), ds=jnp.asarray(first_ds, jnp.float64),
-                 status=jnp.full((), RUNNING))
+                 status=jnp.full((), RUNNING), failures=jnp.zeros((), int))
         return jax.lax.while_loop(cond, body, c)
 
     if token is not None:  # execution starts: the host notes the time (compilation is over)
         jax.debug.callback(_emit, token, -1, 0.0, -1, 0, ordered=True)
     c = dict(u=u_init, s=jnp.zeros(()), ds=jnp.ones(()), status=jnp.full((), RUNNING),
              attempts=jnp.zeros((), int), iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
+             failures=jnp.zeros((), int),
              phase=jnp.zeros((), int), warm=jnp.zeros((), bool),
              rs=jnp.full(A, jnp.nan), rp=jnp.full(A, -1), rst=jnp.full(A, -1), rit=jnp.zeros(A, int),
              rres=jnp.full((A, n_it + 1), jnp.nan))

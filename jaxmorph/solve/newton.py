@@ -16,11 +16,12 @@ import jax.numpy as jnp
 from jaxmorph.solve.linsolve import linear_solve
 
 #: status codes of one Newton solve
-CONVERGED, MAX_ITER, LINE_SEARCH_FAILED, NOT_FINITE = 0, 1, 2, 3
+CONVERGED, MAX_ITER, LINE_SEARCH_FAILED, NOT_FINITE, STAGNATED = 0, 1, 2, 3, 4
 STATUS_TEXT = {CONVERGED: "converged", MAX_ITER: "maximum Newton iterations reached",
                LINE_SEARCH_FAILED: "line search found no energy decrease",
                NOT_FINITE: "non-finite energy, residual or Newton direction (singular tangent: "
-                           "is a rigid-body motion left unconstrained?)"}
+                           "is a rigid-body motion left unconstrained?)",
+               STAGNATED: "the residual stopped decreasing (no new minimum in stall_iterations iterations)"}
 
 
 class NewtonOptions(eqx.Module):
@@ -36,6 +37,10 @@ class NewtonOptions(eqx.Module):
     max_iter: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=40)
     c1: float = eqx.field(static=True, default=1e-4)
+    #: give up on a solve whose residual has not reached a new minimum (below 0.99 × the best so
+    #: far) for this many iterations — it is circling, not converging; continuation then cuts
+    #: the step instead of spending max_iter iterations
+    stall_iterations: int = eqx.field(static=True, default=8)
     #: "auto" (fastest installed direct solver), a backend name, or "cg" (JAX-native)
     linear_solver: str = eqx.field(static=True, default="auto")
     #: inexact Newton with lagged factors: solve each direction to the relative residual
@@ -118,13 +123,16 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
         gn = jnp.where(ok, ls["g"], g)
         rn = jnp.linalg.norm(gn)
         k1 = k + 1
+        better = rn < 0.99 * s["best"]
+        since = jnp.where(better, 0, s["since"] + 1)
         status = jnp.where(~d_finite, NOT_FINITE, jnp.where(~ok, LINE_SEARCH_FAILED,
-                           jnp.where(rn <= tol, CONVERGED, jnp.where(k1 >= n, MAX_ITER, -1))))
-        return dict(u=un, E=En, g=gn, k=k1, status=status,
+                           jnp.where(rn <= tol, CONVERGED, jnp.where(k1 >= n, MAX_ITER,
+                                     jnp.where(since >= opts.stall_iterations, STAGNATED, -1)))))
+        return dict(u=un, E=En, g=gn, k=k1, status=status, best=jnp.where(better, rn, s["best"]), since=since,
                     hist=s["hist"].at[k1].set(jnp.where(ok, rn, jnp.nan)),
                     steps=s["steps"].at[k].set(jnp.where(ok, ls["a"], 0.0)))
 
-    s = dict(u=u0, E=E0, g=g0, k=0, status=status0, hist=hist, steps=steps)
+    s = dict(u=u0, E=E0, g=g0, k=0, status=status0, hist=hist, steps=steps, best=r0, since=0)
     s = jax.lax.while_loop(cond, body, s)
     info = dict(status=s["status"], iterations=s["k"], residuals=s["hist"], energy=s["E"], steps=s["steps"],
                 tol=tol)
