@@ -13,6 +13,7 @@ from typing import Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float, Int
 
 from jaxmorph.constraints import Constraints, Dirichlet, build_constraints
@@ -169,6 +170,11 @@ class SolidProblem(EnergyProblem):
         Ke = jax.lax.optimization_barrier(self.element_hessians(u_free, t))
         data = jnp.zeros(self.pattern.nnz + 1, Ke.dtype).at[self.scatter.ravel()].add(Ke.ravel())
         return data[:-1]
+
+    def self_intersections(self, u_full) -> int:
+        from jaxmorph.metrics.overlap import solid_self_intersections
+
+        return int(len(solid_self_intersections(np.asarray(self.points), np.asarray(self.cells), np.asarray(u_full))))
 
     def energy_scale(self):
         """A typical energy (modulus × volume), for round-off thresholds on energy differences."""

@@ -127,3 +127,21 @@ def test_a_continuation_that_keeps_failing_stops_early_with_its_reason():
     assert all(s.iterations <= 30 for s in res.steps)
     # circling Newton solves are cut short by the stagnation test, not run to max_iter
     assert any(s.status == STAGNATED and s.iterations < 30 for s in failed), [(s.status, s.iterations) for s in failed]
+
+
+def test_an_equilibrium_that_passes_through_itself_is_flagged():
+    """A strip whose growth asks for an arc of 1.3 full turns converges (the energy has no
+    contact) to a state that passes through itself: solve() must say so."""
+    import math
+
+    from jaxmorph.metrics.intersection import SelfIntersectionWarning
+    from jaxmorph.metrics.overlap import solid_self_intersections
+    from jaxmorph.scenarios.verification import strip_arc_problem
+
+    mesh, p, exact = strip_arc_problem(32, 2, "tri6", kappa=2 * math.pi * 1.3)
+    assert len(solid_self_intersections(mesh.points, mesh.cells, exact - mesh.points)) > 0
+    with pytest.warns(SelfIntersectionWarning, match="passes through itself"):
+        r = solve(p)
+    assert r.self_intersections > 0
+    mesh, p, _ = strip_arc_problem(16, 2, "tri6", kappa=math.pi)
+    assert solve(p).self_intersections == 0

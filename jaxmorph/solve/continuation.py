@@ -22,6 +22,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 
 import equinox as eqx
@@ -313,6 +314,7 @@ class SolveResult:
     compile_seconds: float = 0.0
     solve_seconds: float = 0.0
     warm: bool = False
+    self_intersections: int = 0  # pairs of intersecting boundary facets of the deformed body
 
     @property
     def iterations(self) -> int:
@@ -331,6 +333,7 @@ class SolveResult:
         return dict(converged=self.converged, energy=self.energy, iterations=self.iterations,
                     continuation_steps=len(self.accepted), rejected_steps=len(self.steps) - len(self.accepted),
                     compile_seconds=self.compile_seconds, solve_seconds=self.solve_seconds, warm=self.warm,
+                    self_intersections=self.self_intersections,
                     steps=[vars(s) for s in self.steps])
 
 
@@ -386,6 +389,15 @@ def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptio
     result = SolveResult(u_free=np.asarray(out.u), u=u_full, converged=bool(out.status == REACHED),
                          energy=float(out.energy), steps=steps, warm=bool(out.warm),
                          compile_seconds=stamps[0] - tic, solve_seconds=toc - tic)
+    if result.converged:
+        result.self_intersections = problem.self_intersections(u_full)
+        if result.self_intersections:
+            from jaxmorph.metrics.intersection import SelfIntersectionWarning
+
+            warnings.warn(SelfIntersectionWarning(
+                f"the equilibrium passes through itself: {result.self_intersections} pairs of boundary facets of "
+                f"the deformed body intersect (the model has no contact): treat this state as unphysical"),
+                stacklevel=2)
     if not result.converged:
         last = steps[-1]
         raise ConvergenceError(
