@@ -18,12 +18,56 @@ def atomic_write_text(path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``:
     a killed run leaves either the old file or the new one, never half of one."""
     path = Path(path)
-    with atomic_path(path, ".tmp") as tmp:
+    with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
     return path
+
+
+#: the JSON types a :func:`read_json_record` requirement may name
+NUMBER = (int, float)
+
+
+def read_json_record(path, required: dict | None = None) -> tuple[dict | None, str | None]:
+    """The JSON object a previous run wrote to ``path``, or ``(None, why)`` when it cannot be
+    used: missing, unreadable, not UTF-8, truncated or otherwise not JSON, not an object, or
+    lacking a key of ``required`` (``{"key": type or tuple of types}``; a dotted key such as
+    ``"width_ratios.endoderm"`` looks inside a nested object; ``NUMBER`` means int or float, a
+    bool is none). Never raises for the file's content: resuming treats such a run as not done."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return None, f"{path} does not exist"
+    except OSError as exc:
+        return None, f"{path} cannot be read ({exc.strerror or exc})"
+    try:
+        obj = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        return None, f"{path} is not UTF-8 text (byte {exc.start})"
+    except ValueError as exc:  # json.JSONDecodeError, or a number too large
+        return None, f"{path} is not valid JSON ({exc})"
+    except RecursionError:
+        return None, f"{path} is nested too deeply"
+    if not isinstance(obj, dict):
+        return None, f"{path} holds a JSON {type(obj).__name__}, not an object"
+    for key, types in (required or {}).items():
+        v = obj
+        for part in key.split("."):
+            if not isinstance(v, dict) or part not in v:
+                return None, f"{path} lacks {key!r}"
+            v = v[part]
+        ts = types if isinstance(types, tuple) else (types,)
+        if types is not None and (not isinstance(v, ts) or (isinstance(v, bool) and bool not in ts)):
+            return None, f"{path}: {key!r} is {_type_names(type(v))}, not {_type_names(ts)}"
+    return obj, None
+
+
+def _type_names(types) -> str:
+    ts = types if isinstance(types, tuple) else (types,)
+    return " or ".join({"NoneType": "null"}.get(t.__name__, t.__name__) for t in ts)
 
 
 def _default(o):

@@ -56,6 +56,6 @@ def write_meshio(path, m: meshio.Mesh) -> Path:
         # XDMF keeps heavy data in a sibling .h5 named after the file: write under the final name
         m.write(path)
         return path
-    with atomic_path(path, ".vtu") as tmp:
+    with atomic_path(path) as tmp:
         m.write(tmp, file_format="vtu")
     return path
