@@ -5,6 +5,22 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from jaxmorph.cli import finite, integer, positive, start_run
+
+
+def _check_model_args(args) -> None:
+    """The model's own arguments, checked before anything is built (ParameterError)."""
+    if args.model == "stomach3d":
+        from jaxmorph.scenarios.stomach3d import Stomach3DParams
+
+        Stomach3DParams(resolution=args.resolution).mesh_resolution()
+
+
+def _check_out(args) -> Path:
+    from jaxmorph.io import prepare_output_dir
+
+    return prepare_output_dir(args.out, "--out")
+
 
 def _model(args, names):
     from inverse.models import make_model
@@ -44,8 +60,11 @@ def cmd_fit(args) -> int:
     if len(params.free) != 1:
         raise ParameterError("fit: give the free stretch ratios of one group, e.g. left:lR,lh,lz")
     group = next(iter(params.free))
+    _check_model_args(args)
     # the target is read and checked before the (slow) model is built
     kind, target, note = load_target(Path(args.target), dim={"stomach3d": 3, "bilayer2d": 2}.get(args.model))
+    out = _check_out(args)
+    start_run(args)
     print(f"[fit] target: {note}")
     model = _model(args, ("lR", "lh", "lz"))
     if kind == "metrics":
@@ -68,7 +87,6 @@ def cmd_fit(args) -> int:
     rep["wall_seconds"] = time.perf_counter() - t0
     rep.update(target=str(args.target), target_kind=kind, target_note=note, model=args.model,
                environment=environment())
-    out = Path(args.out)
     atomic_write_json(out / "fit.json", rep)
 
     b, idf = rep["best"], rep["identifiability"]
@@ -144,16 +162,22 @@ def cmd_sensitivity(args) -> int:
     import numpy as np
 
     from inverse.sensitivity import sensitivity_matrix
+    from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
     from jaxmorph.scenarios.stomach3d import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
+    if not 0 <= args.fd_column < 3:
+        raise ParameterError(f"sensitivity: --fd-column must be 0, 1 or 2 (the column of λR, λh, λz), "
+                             f"got {args.fd_column}")
+    _check_model_args(args)
+    out = _check_out(args)
+    start_run(args)
     model = _model(args, ("lR", "lh", "lz"))
     print(f"[sensitivity] {sc.name} λ = {sc.lambdas} on {model.mesh.n_points * model.mesh.dim} DOFs")
     t0 = time.perf_counter()
     s = sensitivity_matrix(model, np.asarray(sc.lambdas), fd_check=args.fd_column)
     s.update(scenario=sc.name, wall_seconds=time.perf_counter() - t0, environment=environment())
-    out = Path(args.out)
     atomic_write_json(out / "sensitivity.json", s)
     head = "metric".ljust(22) + "".join(f"{p:>12}" for p in s["params"])
     print(head)
@@ -185,13 +209,20 @@ def cmd_sweep(args) -> int:
     if args.threads < 1 or (args.chunk is not None and args.chunk < 1):
         raise ParameterError("--threads and --chunk must be ≥ 1")
     workers = (os.cpu_count() or 1) // args.threads if args.workers is None else args.workers
+    _check_model_args(args)
+    out = _check_out(args)
+    if (out / "sweep.jsonl").is_dir():
+        raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} is a folder, not a sweep file")
+    if (out / "sweep.jsonl").exists() and not args.resume:
+        raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} exists; pass --resume to continue that sweep, "
+                             f"or choose another --out")
+    start_run(args)
     kw = {}
     if args.model == "stomach3d":
         from jaxmorph.scenarios.stomach3d import Stomach3DParams
 
         kw["params"] = Stomach3DParams(resolution=args.resolution)
     spec = ModelSpec.of(args.model, names, **kw)
-    out = Path(args.out)
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
         f"{workers} local Dask workers × {args.threads} thread(s)" if workers else "this process")
     print(f"[sweep] {len(pts)} points over {names} on model {args.model}, path-followed, on {where}")
@@ -213,25 +244,27 @@ def register(sub) -> None:
     f.add_argument("--target", required=True, help="width CSV, metric CSV (metric,value,sigma) or a point cloud/mesh")
     f.add_argument("--params", default="left:lR,lh,lz", help="free stretch ratios, e.g. left:λR,λh,λz")
     f.add_argument("--method", default="gauss-newton", choices=["gauss-newton", "lbfgs", "adam"])
-    f.add_argument("--starts", type=int, default=1, help="multi-start: number of initial guesses (≥ 1)")
-    f.add_argument("--max-steps", type=int, default=40, help="optimiser steps per start (≥ 1)")
-    f.add_argument("--lr", type=float, default=0.02, help="Adam's learning rate (> 0; --method adam)")
+    f.add_argument("--starts", type=integer(), default=1, help="multi-start: number of initial guesses (≥ 1)")
+    f.add_argument("--max-steps", type=integer(), default=40, help="optimiser steps per start (≥ 1)")
+    f.add_argument("--lr", type=finite, default=0.02, help="Adam's learning rate (> 0; --method adam)")
     f.add_argument("--volume-conserving", action="store_true", help="constrain λR λh λz = 1")
-    f.add_argument("--bounds", type=float, nargs=2, metavar=("LO", "HI"))
+    f.add_argument("--bounds", type=positive, nargs=2, metavar=("LO", "HI"),
+                   help="bounds 0 < LO < HI on every fitted λ")
     common(f)
     f.set_defaults(func=cmd_fit)
     s = sub.add_parser("sensitivity", help="normalised sensitivities d log metric / d log λ")
     s.add_argument("--scenario", default="fig4.22")
-    s.add_argument("--fd-column", type=int, default=2)
+    s.add_argument("--fd-column", type=integer(), default=2,
+                   help="column (0 λR, 1 λh, 2 λz) checked by finite differences (default 2)")
     common(s)
     s.set_defaults(func=cmd_sensitivity)
     w = sub.add_parser("sweep", help="path-following, resumable parameter sweep on Dask")
     w.add_argument("--grid", required=True, help="e.g. 'lz=0.8:1.3:11,lr=0.8:1.2:5'")
-    w.add_argument("--workers", type=int, default=None,
+    w.add_argument("--workers", type=integer(), default=None,
                    help="local Dask worker processes (default: one per core / --threads; 0: in this process)")
-    w.add_argument("--threads", type=int, default=1, help="threads per worker (MKL and XLA), default 1")
+    w.add_argument("--threads", type=integer(), default=1, help="threads per worker (MKL and XLA), default 1")
     w.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (e.g. tcp://host:8786)")
-    w.add_argument("--chunk", type=int, default=None,
+    w.add_argument("--chunk", type=integer(), default=None,
                    help="points per task, path-followed inside (default: about four tasks per worker)")
     w.add_argument("--resume", action="store_true")
     common(w)

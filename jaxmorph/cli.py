@@ -1,16 +1,215 @@
-"""The ``jaxmorph`` command."""
+"""The ``jaxmorph`` command.
+
+Errors and exit codes (README "Errors and exit codes"): an error caused by the input or the
+environment prints one line ``jaxmorph <command>: error: <message>`` to stderr, naming the input
+and the problem, and exits with
+
+* 2: the command line was refused before any work started (argparse, a value out of range, an
+  unknown name, an unusable ``--out``, a bad input file, an unknown ``JAXMORPH_LINEAR_SOLVER``);
+* 1: a run started and failed (no convergence, a file error during the run, an input that could
+  only be judged once the run had begun) — or, as before, finished with failed records;
+* 130: interrupted (Ctrl-C).
+
+``--debug`` (before or after the command) shows the traceback instead. Programming errors
+(anything that is not a :class:`~jaxmorph.errors.JaxmorphError`, an ``OSError``, a JSON/UTF-8
+decoding error or a runtime error raised inside compiled code by jaxmorph's own checks) always
+show theirs.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import re
 import sys
 from pathlib import Path
 
+from jaxmorph.errors import JaxmorphError, ParameterError
+from jaxmorph.io.parse import parse_number
+from jaxmorph.io.paths import prepare_output_dir
 
+USAGE, FAILED, INTERRUPTED = 2, 1, 130
+
+
+# ----------------------------------------------------------------------------------------------
+# strict values for argparse (never eval; NaN, inf and garbage refused with the flag named)
+# ----------------------------------------------------------------------------------------------
+def _number(check=None, name: str = "number"):
+    def conv(text):
+        try:
+            v = parse_number(text)
+        except ParameterError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        if check is not None:
+            why = check(v)
+            if why:
+                raise argparse.ArgumentTypeError(f"{text!r}: {why}")
+        return v
+
+    conv.__name__ = name
+    return conv
+
+
+def _poisson_check(v):
+    from jaxmorph.materials.base import check_poisson
+
+    try:
+        check_poisson(v)
+    except ParameterError as exc:
+        return str(exc)
+    return None
+
+
+#: a finite number
+finite = _number(name="finite number")
+#: a finite number > 0
+positive = _number(lambda v: None if v > 0 else "must be > 0", "positive number")
+#: a Poisson ratio of a compressible law, -1 < ν < 0.5
+poisson = _number(_poisson_check, "Poisson ratio")
+
+
+def integer(minimum: int | None = None):
+    """An argparse type: a plain integer (digits with an optional sign), at least ``minimum``."""
+
+    def conv(text):
+        s = str(text).strip()
+        if not re.fullmatch(r"[+-]?\d{1,18}", s):
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+        v = int(s)
+        if minimum is not None and v < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be ≥ {minimum}")
+        return v
+
+    conv.__name__ = "integer"
+    return conv
+
+
+# ----------------------------------------------------------------------------------------------
+# the error boundary
+# ----------------------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``jaxmorph <command>: error: <message> (see --help)``, exit 2."""
+
+    def error(self, message):
+        self.exit(USAGE, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:  # reported by the command's parser, which names the command
+            sub = next((a.choices.get(getattr(ns, a.dest, None)) for a in self._actions
+                        if isinstance(a, argparse._SubParsersAction)), None)
+            (sub or self).error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns
+
+
+def _one_line(text: str) -> str:
+    return " ".join(ln.strip() for ln in str(text).splitlines() if ln.strip())
+
+
+#: exceptions raised inside a host callback that are programming errors, not input errors
+_PROGRAMMING = {"TypeError", "AttributeError", "NameError", "IndexError", "KeyError", "AssertionError",
+                "UnboundLocalError", "ImportError", "ModuleNotFoundError", "NotImplementedError",
+                "RecursionError", "ZeroDivisionError", "SyntaxError"}
+_RUNTIME_ERRORS = {"JaxRuntimeError", "XlaRuntimeError", "EquinoxRuntimeError"}
+
+
+def runtime_error_message(exc: BaseException) -> str | None:
+    """The meaningful line of a runtime error raised inside compiled JAX code — the
+    ``eqx.error_if`` message, or the Python exception inside a ``pure_callback`` ("CpuCallback
+    error") — or None where that exception is a programming error (TypeError, KeyError, ...)."""
+    text = str(exc)
+    lines = text.splitlines()
+    for k, ln in enumerate(lines):
+        m = re.match(r"^\s*(?:[\w.]*\.)?_?EquinoxRuntimeError: (.*)$", ln)
+        if m:
+            msg = [m.group(1).strip()]
+            for more in lines[k + 1:]:
+                if not more.strip() or more.startswith("---"):
+                    break
+                msg.append(more.strip())
+            return " ".join(msg)
+    if "Traceback (most recent call last):" in text:
+        tail = text.rsplit("Traceback (most recent call last):", 1)[1].splitlines()
+        raised = [ln for ln in tail if ln and not ln[0].isspace() and re.match(r"^[A-Za-z_][\w.]*(: |$)", ln)]
+        if raised:
+            name, _, msg = raised[-1].partition(": ")
+            if name.rsplit(".", 1)[-1] in _PROGRAMMING:
+                return None
+            return msg.strip() or name
+    first = next((ln.strip() for ln in lines if ln.strip()), type(exc).__name__)
+    return re.sub(r"^(INTERNAL|UNKNOWN|FAILED_PRECONDITION|INVALID_ARGUMENT): ", "", first)
+
+
+def error_message(exc: BaseException) -> str | None:
+    """The one-line message of an error caused by the input or the environment, or None for a
+    programming error (which keeps its traceback)."""
+    if isinstance(exc, JaxmorphError):
+        return _one_line(str(exc)) or type(exc).__name__
+    if isinstance(exc, OSError):
+        if exc.filename is not None:
+            where = f"{exc.filename}" + (f" -> {exc.filename2}" if exc.filename2 is not None else "")
+            return _one_line(f"{where}: {exc.strerror or exc}")
+        return _one_line(str(exc)) or type(exc).__name__
+    if isinstance(exc, UnicodeDecodeError):
+        return f"cannot read text as {exc.encoding} (byte {exc.start}: {exc.reason})"
+    if isinstance(exc, json.JSONDecodeError):
+        return f"invalid JSON: {exc}"
+    if {c.__name__ for c in type(exc).__mro__} & _RUNTIME_ERRORS:
+        msg = runtime_error_message(exc)
+        return None if msg is None else _one_line(msg)
+    return None
+
+
+def start_run(args) -> None:
+    """Mark the end of a command's validation: an error from here on is a failed run (exit 1),
+    not a refused command line (exit 2). Under :func:`main`, also enables the persistent
+    compilation cache (so that refused commands never touch it)."""
+    args._started = True
+    hook = getattr(args, "_on_start", None)
+    if hook is not None:
+        args._on_start = None
+        hook()
+
+
+def refuse(args, exc: BaseException) -> int:
+    """Report an input error found while validating ``args`` (one line, exit 2); ``--debug``
+    re-raises it. For commands that validate themselves and return the exit code."""
+    msg = error_message(exc)
+    if msg is None or getattr(args, "debug", False):
+        raise exc
+    print(f"jaxmorph {args.command}: error: {msg}", file=sys.stderr)
+    return USAGE
+
+
+def check_environment() -> None:
+    """Environment variables that would only fail deep inside a solve: checked at start."""
+    name = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
+    if not name or name == "auto":
+        return
+    from jaxmorph.solve.backends import available_backends
+
+    known = available_backends()
+    if name not in known:
+        hint = (" ('cg', the JAX-native solver, is chosen with NewtonOptions(linear_solver='cg'), not through "
+                "this variable, which names a host direct solver)") if name == "cg" else ""
+        raise ParameterError(f"environment variable JAXMORPH_LINEAR_SOLVER={name!r} names no linear solver "
+                             f"installed here; known here: {', '.join(known + ['auto'])} (or unset it){hint}")
+
+
+# ----------------------------------------------------------------------------------------------
+# commands
+# ----------------------------------------------------------------------------------------------
 def _cmd_verify(args) -> int:
-    from jaxmorph.verify import format_table, run_verification
+    from jaxmorph.verify import check_cases, format_table, run_verification
 
-    records = run_verification(args.out, cases=args.case or None)
+    try:
+        cases = check_cases(args.case or None)
+        prepare_output_dir(args.out, "--out")
+    except (JaxmorphError, OSError) as exc:
+        return refuse(args, exc)
+    start_run(args)
+    records = run_verification(args.out, cases=cases)
     print(format_table(records))
     failed = [r for r in records if not r["passed"]]
     print(f"\n{len(records) - len(failed)}/{len(records)} records passed; written to {Path(args.out) / 'verify.json'}")
@@ -19,23 +218,22 @@ def _cmd_verify(args) -> int:
 
 def _cmd_stomach3d(args) -> int:
     """Thesis section 4.3: the 3D half tube under the thirteen growth hypotheses (or a user triple)."""
-    from jaxmorph.errors import ParameterError
     from jaxmorph.scenarios import stomach3d as s3
 
     try:
         if args.lambdas is not None:
             scenarios = [s3.user_scenario(s3.parse_lambdas(args.lambdas))]
-        elif args.scenario.lower() == "all":
+        elif args.scenario.strip().lower() == "all":
             scenarios = list(s3.SCENARIOS.values())
         else:
             scenarios = [s3.resolve_scenario(name) for name in args.scenario.split(",")]
         params = s3.Stomach3DParams(resolution=args.resolution, frames=args.frames, nu=args.nu,
                                     material=args.material)
-        params.mesh_resolution()
-    except ParameterError as exc:
-        print(f"jaxmorph stomach3d: error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
+        s3.validate_params(params)
+        out = prepare_output_dir(args.out, "--out")
+    except (JaxmorphError, OSError) as exc:
+        return refuse(args, exc)
+    start_run(args)
     print(f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
           f"writing to {out}")
     records = s3.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
@@ -47,7 +245,6 @@ def _cmd_stomach3d(args) -> int:
 
 def _cmd_stomach2d(args) -> int:
     """Thesis section 4.2: the plane-strain section studies."""
-    from jaxmorph.errors import ParameterError
     from jaxmorph.scenarios import stomach2d as s2
 
     try:
@@ -55,10 +252,11 @@ def _cmd_stomach2d(args) -> int:
         for st in studies:
             s2.resolve_study(st)
         params = s2.Stomach2DParams(resolution=args.resolution, nu=args.nu)
-        params.mesh_resolution()
-    except ParameterError as exc:
-        print(f"jaxmorph stomach2d: error: {exc}", file=sys.stderr)
-        return 2
+        s2.validate_params(params)
+        prepare_output_dir(args.out, "--out")
+    except (JaxmorphError, OSError) as exc:
+        return refuse(args, exc)
+    start_run(args)
     model = s2.Stomach2DModel(params)
     records = []
     for st in studies:
@@ -76,12 +274,13 @@ def _add_stomach_parsers(sub) -> None:
     s3.add_argument("--scenario", default="fig4.22",
                     help="fig4.11 ... fig4.23, a comma-separated list, or 'all' (default fig4.22)")
     s3.add_argument("--lambdas", default=None, metavar="LR,LH,LZ",
-                    help="a user growth triple λR,λh,λz for the left side, e.g. 1.0,1.0,1.2 (overrides --scenario)")
+                    help="a user growth triple λR,λh,λz > 0 for the left side, e.g. 1.0,1.0,1.2; each a number, "
+                         "a fraction a/b or sqrt(x), e.g. 1/1.2,1,sqrt(1.2) (overrides --scenario)")
     s3.add_argument("--resolution", default="coarse", help="coarse|medium|fine (or level1|level2|level3)")
     s3.add_argument("--frames", default="analytic", choices=["analytic", "laplace"],
                     help="growth frame: analytic cylindrical or the thesis's Laplace method")
     s3.add_argument("--material", default="neo-hookean", choices=["neo-hookean", "nearly-incompressible"])
-    s3.add_argument("--nu", type=float, default=0.45, help="Poisson ratio (default 0.45)")
+    s3.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio, -1 < ν < 0.5 (default 0.45)")
     s3.add_argument("--out", default="out/stomach3d", help="output folder (default out/stomach3d)")
     s3.add_argument("--resume", action="store_true", help="skip scenarios already finished in --out")
     s3.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
@@ -92,7 +291,7 @@ def _add_stomach_parsers(sub) -> None:
                                     "boundary growth, stretch ratio.")
     s2.add_argument("--study", default="lambda", choices=["stiffness", "location", "domain", "lambda", "all"])
     s2.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
-    s2.add_argument("--nu", type=float, default=0.45, help="Poisson ratio (default 0.45)")
+    s2.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio, -1 < ν < 0.5 (default 0.45)")
     s2.add_argument("--out", default="out/stomach2d", help="output folder (default out/stomach2d)")
     s2.add_argument("--resume", action="store_true", help="skip cases already finished in --out")
     s2.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
@@ -101,7 +300,7 @@ def _add_stomach_parsers(sub) -> None:
 
 def _cmd_lung(args) -> int:
     """Thesis chapter 5: morphogen flux on the lung-bud epithelium and the shell's growth."""
-    from jaxmorph.errors import ParameterError
+    from jaxmorph.io.parse import parse_numbers
     from jaxmorph.scenarios.lung.geometry import LungGeometry
     from jaxmorph.scenarios.lung.model import LungParams
     from jaxmorph.scenarios.lung import run as lr
@@ -115,10 +314,11 @@ def _cmd_lung(args) -> int:
         return LungParams(geometry=g, resolution=args.resolution, beta=args.beta, profile=args.profile, nu=args.nu)
 
     try:
-        if args.lumen_axes is not None:
-            args.lumen_axes = tuple(float(v) for v in args.lumen_axes.split(","))
-            if len(args.lumen_axes) != 2:
-                raise ParameterError(f"--lumen-axes needs two semi-axes A,B, got {args.lumen_axes}")
+        if args.lumen_axes is not None and not isinstance(args.lumen_axes, tuple):
+            text = args.lumen_axes
+            args.lumen_axes = tuple(parse_numbers(text, "--lumen-axes (semi-axes A,B)", count=2))
+            if not all(v > 0 for v in args.lumen_axes):
+                raise ParameterError(f"--lumen-axes: the semi-axes must be > 0, got {text!r}")
         if args.all:
             plist = [params(case=c, L=L, thickness=t, axes_of="apical") for c in (1, 2, 3, 4)
                      for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
@@ -127,10 +327,10 @@ def _cmd_lung(args) -> int:
             plist = [params(**lr.FIG519)]
         else:
             plist = [params()]
-    except (ParameterError, ValueError) as exc:
-        print(f"jaxmorph lung: error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(args.out)
+        out = prepare_output_dir(args.out, "--out")
+    except (JaxmorphError, OSError) as exc:
+        return refuse(args, exc)
+    start_run(args)
     print(f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile {args.profile}; "
           f"writing to {out}")
     records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
@@ -146,29 +346,30 @@ def _add_lung_parser(sub) -> None:
                         description="Morphogen transport in the mesenchyme ROI around a lung-bud tip, the flux "
                                     "pattern on the epithelium (single spot / ring / split), flux-driven growth "
                                     "of the thick epithelial shell, and self-intersection detection.")
-    lp.add_argument("--case", type=int, default=1, choices=[1, 2, 3, 4],
+    lp.add_argument("--case", type=integer(), default=1, choices=[1, 2, 3, 4],
                     help="1 circular/circular, 2 circular epithelium in elliptical ROI, 3 elliptical in "
                          "circular, 4 elliptical in elliptical (default 1)")
-    lp.add_argument("--L", type=float, default=20.0, help="basal tip to pleural surface, µm (thesis 10, 20, 30)")
-    lp.add_argument("--thickness", type=float, default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
+    lp.add_argument("--L", type=positive, default=20.0, help="basal tip to pleural surface, µm (thesis 10, 20, 30)")
+    lp.add_argument("--thickness", type=positive, default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
     lp.add_argument("--axes-of", default="apical", choices=["apical", "mid"],
                     help="the surface the lumen axes describe (default apical: valid for every Φ)")
     lp.add_argument("--lumen-axes", default=None, metavar="A,B",
                     help="semi-axes of the elliptical lumen, µm (default 20,10; the circular lumen has the same area)")
-    lp.add_argument("--tube-length", type=float, default=30.0, help="straight part of the tubule, µm (default 30)")
-    lp.add_argument("--area-ratio", type=float, default=4.0,
+    lp.add_argument("--tube-length", type=positive, default=30.0, help="straight part of the tubule, µm (default 30)")
+    lp.add_argument("--area-ratio", type=positive, default=4.0,
                     help="ROI cross-section area / area inside the basal cross-section (default 4)")
-    lp.add_argument("--roi-aspect", type=float, default=2.0, help="aspect ratio of an elliptical ROI (default 2)")
+    lp.add_argument("--roi-aspect", type=positive, default=2.0, help="aspect ratio of an elliptical ROI (default 2)")
     lp.add_argument("--all", action="store_true",
                     help="cases 1-4 × L 10, 20, 30 × Φ 15, 5, the Fig. 5.19 geometry, and the L at which each "
                          "flux pattern changes")
     lp.add_argument("--fig519", action="store_true",
                     help="the Fig. 5.19 geometry: midsurface axes 40 × 20 µm, Φ = 15 µm (self-intersects)")
     lp.add_argument("--transition", action="store_true", help="also locate the L at which the pattern changes")
-    lp.add_argument("--beta", type=float, default=0.1, help="growth law λ = 1 + β q/k (default 0.1)")
+    lp.add_argument("--beta", type=finite, default=0.1,
+                    help="growth law λ = 1 + β q/k (default 0.1; a β < 0 must keep λ > 0 where the flux is largest)")
     lp.add_argument("--profile", default="uniform", choices=["uniform", "basal", "apical"],
                     help="through-thickness weight of the growth (default uniform)")
-    lp.add_argument("--nu", type=float, default=0.45, help="Poisson ratio of the epithelium (default 0.45)")
+    lp.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio of the epithelium, -1 < ν < 0.5 (default 0.45)")
     lp.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
     lp.add_argument("--out", default="out/lung", help="output folder (default out/lung)")
     lp.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
@@ -177,7 +378,10 @@ def _add_lung_parser(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jaxmorph", description="Differentiable morphoelasticity in JAX")
+    p = _Parser(prog="jaxmorph", description="Differentiable morphoelasticity in JAX",
+                epilog="Exit codes: 0 success, 1 a failed run, 2 a refused command line, 130 interrupted. "
+                       "An input error prints one line; --debug shows the traceback.")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
     sub = p.add_subparsers(dest="command", required=True)
     v = sub.add_parser("verify", help="thesis chapter 3: verification against exact answers")
     v.add_argument("--out", default="out/verify", help="output folder (default: out/verify)")
@@ -188,15 +392,42 @@ def build_parser() -> argparse.ArgumentParser:
     from inverse.cli import register as _add_inverse_parsers
 
     _add_inverse_parsers(sub)
+    for sp in sub.choices.values():  # --debug after the command works too
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error instead of one line")
     return p
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+def _enable_cache() -> None:
     from jaxmorph import compilation_cache
 
     compilation_cache.enable()
-    return int(args.func(args) or 0)
+
+
+def main(argv=None) -> int:
+    """Run the ``jaxmorph`` command line ``argv``; returns the exit code (see the module docstring)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or an argparse error (2, its line already printed)
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else USAGE)
+    prog = f"jaxmorph {args.command}"
+    args._started = False
+    args._on_start = _enable_cache
+    try:
+        check_environment()
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    except Exception as exc:
+        msg = error_message(exc)
+        if msg is None or args.debug:
+            raise
+        print(f"{prog}: error: {msg}", file=sys.stderr)
+        return FAILED if args._started else USAGE
 
 
 if __name__ == "__main__":

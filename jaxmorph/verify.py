@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
+from jaxmorph.errors import ParameterError
+from jaxmorph.io.paths import prepare_output_dir
 from jaxmorph.io.records import atomic_write_json, environment
 from jaxmorph.scenarios.verification import ALL_CASES
 
@@ -19,15 +20,26 @@ def format_table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def check_cases(cases=None) -> list[str]:
+    """The verification cases to run (all by default); an unknown name is a ParameterError
+    naming it and listing the known ones."""
+    if not cases:
+        return list(ALL_CASES)
+    unknown = [c for c in cases if c not in ALL_CASES]
+    if unknown:
+        raise ParameterError(f"unknown verification case {unknown[0]!r}; known: {', '.join(ALL_CASES)}")
+    return list(cases)
+
+
 def run_verification(out_dir, cases=None, progress=print) -> list[dict]:
     """Run the verification cases (all by default), write ``out_dir/verify.json`` after each case
-    (atomically, so a killed run keeps what finished), return the records."""
-    out_dir = Path(out_dir)
+    (atomically, so a killed run keeps what finished), return the records. The case names and
+    the output folder are checked before the first case runs (ParameterError)."""
+    cases = check_cases(cases)
+    out_dir = prepare_output_dir(out_dir)
     records: list[dict] = []
     timings = {}
-    for name in cases or ALL_CASES:
-        if name not in ALL_CASES:
-            raise KeyError(f"unknown verification case {name!r}; known: {sorted(ALL_CASES)}")
+    for name in cases:
         t0 = time.perf_counter()
         progress(f"[verify] {name} ...")
         recs = ALL_CASES[name]()

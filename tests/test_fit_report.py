@@ -241,11 +241,14 @@ def test_fit_arguments_checked_before_the_model(tmp_path, monkeypatch, kw, what)
         inverse.cli.cmd_fit(_fit_args(tmp_path, p, **kw))
 
 
-def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch):
+def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(inverse.cli, "_model", lambda *a: pytest.fail("model built before the target was checked"))
     p = _write(tmp_path, "t.csv", "metric,value,sigma\ntip_deflection,0.1,0\n")
-    with pytest.raises(ParameterError, match="sigma"):
-        main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(p), "--out", str(tmp_path)])
+    # the command line is refused: one line naming the file and the problem, exit 2
+    assert main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(p), "--out",
+                 str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxmorph fit: error: ") and "sigma" in err and str(p) in err and err.count("\n") == 1
     with pytest.raises(ParameterError, match="reference configuration"):
         inverse.cli.cmd_fit(_fit_args(tmp_path, write_mesh(tmp_path / "ref.vtu", rectangle(2, 1))))
 

@@ -270,6 +270,38 @@ def compare_with_thesis(records: list[dict]) -> list[dict]:
     return records
 
 
+def validate_params(params: Stomach2DParams) -> None:
+    """Check ``params`` before anything is built (ParameterError naming the field): resolution,
+    positive finite dimensions and moduli, layer thicknesses, -1 < ν < 0.5, material, support."""
+    from jaxmorph.materials.base import check_poisson
+
+    res = params.mesh_resolution()
+    if res.n_theta % 4:
+        raise ParameterError(f"stomach2d: resolution n_theta = {res.n_theta} must be a multiple of 4")
+    for name in ("width", "height", "t_endoderm", "t_mesoderm", "t_boundary", "t_liver", "E_endoderm",
+                 "E_mesoderm", "E_liver", "wall_arc_deg"):
+        v = getattr(params, name)
+        try:
+            ok = math.isfinite(float(v)) and float(v) > 0 and not isinstance(v, bool)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ParameterError(f"stomach2d: {name} must be a finite number > 0, got {v!r}")
+    if not params.t_boundary < params.t_mesoderm or params.t_endoderm + params.t_mesoderm >= 0.5 * min(
+            params.width, params.height):
+        raise ParameterError(f"stomach2d: layer thicknesses must satisfy 0 < t_boundary < t_mesoderm and "
+                             f"t_endoderm + t_mesoderm < half the width ({0.5 * min(params.width, params.height)} µm)")
+    try:
+        check_poisson(float(params.nu))
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"stomach2d: nu = {params.nu!r}: {exc}") from None
+    if params.material not in ("neo-hookean", "nearly-incompressible"):
+        raise ParameterError(f"stomach2d: unknown material {params.material!r}; use 'neo-hookean' or "
+                             "'nearly-incompressible'")
+    if params.liver_support not in ("free", "clamped"):
+        raise ParameterError(f"stomach2d: liver_support must be 'free' or 'clamped', got {params.liver_support!r}")
+
+
 def resolve_study(name: str) -> list[Case2D]:
     if name not in STUDIES:
         raise ParameterError(f"unknown stomach2d study {name!r}; known: {', '.join(STUDIES)}, all")
@@ -361,13 +393,17 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
     ``<study>/<case>/{<case>.vtu, <case>.png, result.json}``, the study figure
     ``<study>/<study>.png`` (the cases side by side, one colour scale) and
     ``<study>/summary.{json,csv}``, each atomically as it finishes."""
-    from jaxmorph.io import atomic_write_json, write_solution
+    from jaxmorph.io import atomic_write_json, prepare_output_dir, read_json_record, write_solution
     from jaxmorph.io.fields import solution_fields
 
     if study == "all":
         return [r for s in STUDIES for r in run_study(s, params, out_dir, plot, progress, resume, model, opts)]
     cases = resolve_study(study)
     say = progress or (lambda s: None)
+    if model is None:
+        validate_params(params)
+    if out_dir is not None:
+        prepare_output_dir(out_dir)  # before the model is built and the cases solved
     model = model or Stomach2DModel(params)
     base = Path(out_dir) / study if out_dir is not None else None
     records, panels = [], []
@@ -375,8 +411,13 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
     for case in cases:
         d = base / case.name if base is not None else None
         if resume and d is not None and (d / "result.json").exists():
-            old = json.loads((d / "result.json").read_text())
-            if old.get("params") == json.loads(json.dumps(params.to_dict())) and old.get("converged"):
+            old, why = read_json_record(d / "result.json", RESUME_KEYS)
+            if old is not None and _shape(old["u"]) != (model.mesh.n_points, model.mesh.dim):
+                old, why = None, f"{d / 'result.json'}: 'u' has shape {_shape(old['u'])}, not " \
+                                 f"{(model.mesh.n_points, model.mesh.dim)}"
+            if old is None:
+                say(f"[stomach2d] {case.name}: previous result unusable ({why}); running it again")
+            elif old.get("params") == json.loads(json.dumps(params.to_dict())) and old.get("converged"):
                 say(f"[stomach2d] {case.name}: already done, skipped (--resume)")
                 records.append(old)
                 if plot:
@@ -417,6 +458,22 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
         r.pop("solve", None)
     return compare_with_thesis(records)
 
+
+def _shape(x):
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        return "ragged or not numeric"
+    return a.shape if np.all(np.isfinite(a)) else "non-finite"
+
+
+#: what a previous case's result.json must hold to be reused by ``--resume``; one that lacks any
+#: (a truncated or foreign file) is run again
+_NUM = (int, float)
+RESUME_KEYS = {"case": str, "params": dict, "converged": bool, "u": list, "curvature_per_um": _NUM,
+               "turning_angle_deg": _NUM, "left_wall_curvature_change": _NUM, "width_ratios.endoderm": _NUM,
+               "width_ratios.mesoderm": _NUM, "area_ratio": _NUM, "max_principal_stress_Pa": _NUM,
+               "iterations": int}
 
 COLUMNS_2D = ["study", "case", "label", "E_endoderm", "E_mesoderm", "curvature_per_um", "turning_angle_deg",
               "deflection_um", "left_wall_curvature_change", "right_wall_curvature_change", "endoderm_ratio",

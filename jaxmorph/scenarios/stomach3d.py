@@ -207,17 +207,52 @@ def user_scenario(lambdas: Sequence[float]) -> Scenario:
 
 
 def parse_lambdas(text: str) -> tuple[float, float, float]:
-    """'1.0,1.0,1.2' (or with 1/1.2 style fractions and sqrt) -> (1.0, 1.0, 1.2)."""
-    parts = [p.strip() for p in str(text).replace(";", ",").split(",") if p.strip()]
+    """'1.0,1.0,1.2' -> (1.0, 1.0, 1.2); each value a decimal number, a fraction such as 1/1.2 or
+    sqrt(x) (:mod:`jaxmorph.io.parse`: read by a strict parser, never evaluated as code), finite
+    and > 0. Anything else is a ParameterError naming the value."""
+    from jaxmorph.io.parse import parse_number, split_values
+
+    parts = split_values(text)
+    if len(parts) != 3:
+        raise ParameterError(f"--lambdas needs three values λR,λh,λz, got {len(parts)} in {str(text)!r}")
     vals = []
-    for p in parts:
-        try:
-            vals.append(float(eval(p, {"__builtins__": {}}, {"sqrt": math.sqrt})))  # noqa: S307 - arithmetic only
-        except Exception:
-            raise ParameterError(f"cannot read stretch ratio {p!r} in {text!r}") from None
-    if len(vals) != 3:
-        raise ParameterError(f"--lambdas needs three values λR,λh,λz, got {text!r}")
+    for name, p in zip(("λR", "λh", "λz"), parts):
+        if not p:
+            raise ParameterError(f"--lambdas {name}: empty value in {str(text)!r}")
+        v = parse_number(p, f"--lambdas {name}")
+        if not v > 0:
+            raise ParameterError(f"--lambdas {name}: stretch ratio {p!r} must be > 0")
+        vals.append(v)
     return tuple(vals)
+
+
+def validate_params(params: Stomach3DParams) -> None:
+    """Check ``params`` before anything is built (ParameterError naming the field): resolution,
+    positive finite dimensions and moduli, -1 < ν < 0.5, material, frames, station."""
+    from jaxmorph.materials.base import check_poisson
+
+    res = params.mesh_resolution()
+    if res.n_theta % 2:
+        raise ParameterError(f"stomach3d: resolution n_theta = {res.n_theta} must be even")
+    for name in ("r_lumen", "t_endoderm", "t_mesoderm", "length", "E_endoderm", "E_mesoderm"):
+        v = getattr(params, name)
+        try:
+            ok = math.isfinite(float(v)) and float(v) > 0 and not isinstance(v, bool)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ParameterError(f"stomach3d: {name} must be a finite number > 0, got {v!r}")
+    try:
+        check_poisson(float(params.nu))
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"stomach3d: nu = {params.nu!r}: {exc}") from None
+    if params.material not in ("neo-hookean", "nearly-incompressible"):
+        raise ParameterError(f"stomach3d: unknown material {params.material!r}; use 'neo-hookean' or "
+                             "'nearly-incompressible'")
+    if params.frames not in ("analytic", "laplace"):
+        raise ParameterError(f"stomach3d: unknown frames {params.frames!r}; use 'analytic' or 'laplace'")
+    if not 0.0 <= float(params.station) <= 1.0:
+        raise ParameterError(f"stomach3d: station must lie in [0, 1] (a fraction of the length), got {params.station!r}")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -373,6 +408,10 @@ def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3DMod
         scenario = resolve_scenario(scenario)
     elif not isinstance(scenario, Scenario):
         scenario = user_scenario(scenario)
+    if out_dir is not None:
+        from jaxmorph.io import prepare_output_dir
+
+        prepare_output_dir(out_dir)  # before the solve, not after it
     model = model or Stomach3DModel()
     say = progress or (lambda s: None)
     say(f"[stomach3d] {scenario.name}: (λR, λh, λz) = {_fmt_lam(scenario.lambdas)} on {model.mesh.n_points * 3} DOFs "
@@ -494,6 +533,15 @@ def write_summary(out_dir: Path, records: list[dict], params: Stomach3DParams) -
     atomic_write_text(out_dir / "summary.csv", summary_csv(records))
 
 
+#: what a previous scenario's result.json must hold to be reused by ``--resume`` (the summary
+#: table and files are built from these); one that lacks any is run again
+RESUME_KEYS = {"scenario": str, "lambdas": list, "params": dict, "converged": bool, "lambda_R": (int, float),
+               "lambda_h": (int, float), "lambda_z": (int, float), "bending_angle_deg": (int, float),
+               "width_ratios.endoderm": (int, float), "width_ratios.mesoderm": (int, float),
+               "width_ratios.wall": (int, float), "model_bending": str, "thesis_bending": str,
+               "iterations": int, "seconds": (int, float)}
+
+
 def _same_inputs(old: dict, scenario: Scenario, params: Stomach3DParams) -> bool:
     try:
         return (np.allclose(old["lambdas"], scenario.lambdas, rtol=0, atol=1e-12)
@@ -512,16 +560,23 @@ def run_many(scenarios: Sequence[Scenario | str], params: Stomach3DParams = Stom
     are loaded instead of re-run. A scenario that fails to converge is recorded (converged
     False, the error message) and the others still run.
     """
+    from jaxmorph.io import prepare_output_dir, read_json_record
+
     say = progress or (lambda s: None)
-    scs = [resolve_scenario(s) if isinstance(s, str) else s for s in scenarios]
-    out = Path(out_dir) if out_dir is not None else None
+    scs = [resolve_scenario(s) if isinstance(s, str) else s if isinstance(s, Scenario) else user_scenario(s)
+           for s in scenarios]
+    if model is None:
+        validate_params(params)
+    out = prepare_output_dir(out_dir) if out_dir is not None else None  # before the model is built
     model = model or Stomach3DModel(params)
     records = []
     for k, sc in enumerate(scs):
         prev = out / sc.name / "result.json" if out is not None else None
         if resume and prev is not None and prev.exists():
-            old = json.loads(prev.read_text())
-            if _same_inputs(old, sc, params):
+            old, why = read_json_record(prev, RESUME_KEYS)
+            if old is None:
+                say(f"[stomach3d] {sc.name}: previous result unusable ({why}); running it again")
+            elif _same_inputs(old, sc, params):
                 say(f"[stomach3d] {sc.name}: already done ({prev}), skipped (--resume)")
                 records.append({k2: v for k2, v in old.items() if k2 not in ("solve", "environment")})
                 continue

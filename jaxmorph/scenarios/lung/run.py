@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from jaxmorph.errors import ConvergenceError, MeshError
+from jaxmorph.errors import ConvergenceError, MeshError, ParameterError
 from jaxmorph.scenarios.lung.geometry import LungGeometry
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import RING_TOL, SINGLE_TOL, classify_flux, flux_on_shell, transition_L
@@ -90,12 +90,35 @@ def _reference_curves(shell, g: LungGeometry) -> list[np.ndarray]:
     return curves
 
 
+#: what a previous run's result.json must hold to be reused by ``--resume`` (the summary table is
+#: built from these); one that lacks any (a truncated or foreign file) is run again
+_NUM = (int, float)
+RESUME_KEYS = {"name": str, "inputs": dict, "status": str, "flux_pattern": str, "flux_dip": _NUM,
+               "azimuthal_contrast": _NUM, "seconds": _NUM}
+
+
 def _same_inputs(old: dict, inputs: dict) -> bool:
     try:
         return (json.loads(json.dumps(old["inputs"])) == json.loads(json.dumps(inputs))
                 and not str(old.get("status", "failed")).startswith("failed"))
     except Exception:
         return False
+
+
+def check_growth(params: LungParams, q, name: str = "") -> None:
+    """Refuse a growth law whose stretch λ = 1 + β w(ζ) q/q_ref (0 ≤ w ≤ 1) reaches 0 or below
+    at a shell node, given the flux ``q`` there (ParameterError naming β and its admissible range).
+    The flux is known only after the transport solve, so this runs between it and the mechanics."""
+    qn = np.asarray(q, dtype=float) / params.reference_flux
+    b = float(params.beta)
+    lam_min = 1.0 + min(0.0, b * float(qn.min()), b * float(qn.max()))
+    if lam_min <= 0:
+        lo = -1.0 / float(qn.max()) if qn.max() > 0 else -np.inf
+        hi = -1.0 / float(qn.min()) if qn.min() < 0 else np.inf
+        where = f"{name}: " if name else ""
+        raise ParameterError(f"lung {where}--beta {b:g} makes the growth stretch λ = 1 + β q/q_ref reach "
+                             f"{lam_min:.3g} ≤ 0 (q/q_ref spans {qn.min():.3g} … {qn.max():.3g} on this geometry); "
+                             f"β must lie in ({lo:.3g}, {hi:.3g})")
 
 
 def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> dict:
@@ -108,11 +131,16 @@ def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> d
     rec = {"name": name, "case": g.case, "L_um": g.L, "thickness_um": g.thickness, "axes_of": g.axes_of,
            "inputs": params.to_dict(), "status": "ok"}
     tic = time.perf_counter()
+    if out_dir is not None:
+        from jaxmorph.io import prepare_output_dir
+
+        prepare_output_dir(out_dir)  # before the solves, not after them
     out = None if out_dir is None else Path(out_dir) / name
 
     # transport (independent of the shell: runs even where the shell body is invalid)
     t0 = time.perf_counter()
     shell_mesh, q = flux_on_shell(g, params.resolution, params.D, params.k)
+    check_growth(params, q, name)  # a β that makes λ ≤ 0 is refused here, before the shell is built
     q = q / params.k  # report in units of the pleural production
     fp = classify_flux(shell_mesh, q, g)
     rec.update(flux_pattern=fp.pattern, flux_dip=fp.dip, azimuthal_contrast=fp.azimuthal_contrast,
@@ -246,17 +274,18 @@ def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, pl
              transitions: bool = False) -> tuple[list[dict], dict]:
     """Run several (case, L, Φ) combinations; summary after each. With ``transitions``, also the
     pleural distance L* at which each case's flux pattern changes (transport only, bisection)."""
-    out_dir = Path(out_dir)
+    from jaxmorph.io import prepare_output_dir, read_json_record
+
+    out_dir = prepare_output_dir(out_dir)  # before any transport or shell is built
     records = []
     for i, p in enumerate(param_list):
         name = run_name(p.geometry)
         f = out_dir / name / "result.json"
         if resume and f.exists():
-            try:
-                old = json.loads(f.read_text())
-            except json.JSONDecodeError:
-                old = None
-            if old is not None and _same_inputs(old, p.to_dict()):
+            old, why = read_json_record(f, RESUME_KEYS)
+            if old is None:
+                say(f"[lung] {i + 1}/{len(param_list)} {name}: previous result unusable ({why}); running it again")
+            elif _same_inputs(old, p.to_dict()):
                 say(f"[lung] {i + 1}/{len(param_list)} {name}: done already (resume)")
                 records.append(old)
                 continue
@@ -272,10 +301,12 @@ def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, pl
     if transitions:
         old_tr = {}
         if resume and (out_dir / "summary.json").exists():
-            try:
-                old_tr = json.loads((out_dir / "summary.json").read_text()).get("transitions", {})
-            except json.JSONDecodeError:
-                old_tr = {}
+            summ, why = read_json_record(out_dir / "summary.json", {"transitions": dict})
+            if summ is None:
+                say(f"[lung] previous summary unusable ({why}); pattern transitions computed again")
+            else:
+                old_tr = {k: v for k, v in summ["transitions"].items()
+                          if isinstance(v, dict) and {"L_star", "below", "above", "inputs"} <= v.keys()}
         for p in param_list:
             g = p.geometry
             key = f"case{g.case}_phi{g.thickness:g}{'' if g.axes_of == 'apical' else '_mid'}"
