@@ -555,6 +555,17 @@ def test_lung_resume_recomputes_a_corrupt_result_and_summary(tmp_path, monkeypat
     assert "case1_L20_phi15" in lr.format_table(recs, tr)
 
 
+def test_sweep_resume_over_lines_without_key_non_utf8_and_truncated(capsys, tmp_path):
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "sweep.jsonl").write_bytes(b'{"params": {"lR": 1.0}, "ok": true}\n\xff\xfe not utf-8\n[1, 2]\n{"key": "tru')
+    rc, so, err = run(capsys, ["sweep", "--model", "bilayer2d", "--grid", "lR=1:1.1:2", "--workers", "0",
+                               "--out", str(out), "--resume"])
+    assert rc == 0 and "Traceback" not in err, err
+    recs = [json.loads(ln) for ln in (out / "sweep.jsonl").read_text().splitlines()]
+    assert [r["key"] for r in recs] == ["lR=1", "lR=1.1"] and all(r["ok"] for r in recs)
+
+
 def test_read_json_record_names_the_file_and_the_problem(tmp_path):
     f = tmp_path / "r.json"
     for raw, why in [(b'{"a": 1', "not valid JSON"), (b"\xff", "not UTF-8"), (b"3", "not an object"),
