@@ -59,3 +59,12 @@ def test_per_cell_modulus_of_the_right_length_is_used():
     E = np.linspace(1.0, 2.0, MESH.n_cells)
     p = solid_problem(MESH, NeoHookean.from_E_nu(E, 0.3), BCS)
     assert np.allclose(np.asarray(p.material.mu), E / (2 * 1.3))
+
+
+def test_unknown_linear_solver_is_refused_before_solving(monkeypatch):
+    from jaxmorph.solve import solve
+
+    p = solid_problem(MESH, MAT, BCS, stretches=[1.1, 1.0, 1.0])
+    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "bogus")
+    with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .JAXMORPH_LINEAR_SOLVER"):
+        solve(p)

@@ -20,6 +20,10 @@ from jaxmorph.metrics.geometry import deformed_volume, fit_circle
 from jaxmorph.solid import solid_problem
 from jaxmorph.solve import NewtonOptions, solve
 
+#: the exact cases check nodes to 1e-10 relative: the solver must be converged well below that
+#: (its default stops at a residual of 1e-10 × the full-growth load, which leaves ~1e-10 in u)
+EXACT = NewtonOptions(rtol=1e-12)
+
 EXACT_TOL = 1e-10
 
 
@@ -38,7 +42,7 @@ def _extent(x):
 
 # -- Tables 3.1 / 3.2: the unit square -------------------------------------------------------
 def square_growth(levels=(2, 4, 8), cell_types=("tri3", "tri6"), nus=(0.0, 0.3, 0.45, 0.49),
-                  growths=((2.0, 0.5), (2.0, 1.0)), opts=NewtonOptions()) -> list[dict]:
+                  growths=((2.0, 0.5), (2.0, 1.0)), opts=EXACT) -> list[dict]:
     """Unit square with symmetry on x=0 and y=0 under homogeneous growth diag(gx, gy).
 
     The exact answer is the affine map x = G X: width gx, height gy, area gx·gy, for every ν and
@@ -65,7 +69,7 @@ def square_growth(levels=(2, 4, 8), cell_types=("tri3", "tri6"), nus=(0.0, 0.3, 
 
 # -- Table 3.3: linear versus hyperelastic ---------------------------------------------------
 def linear_vs_hyperelastic(strains=(0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0), n=4, angle_deg=30.0,
-                           opts=NewtonOptions()) -> list[dict]:
+                           opts=EXACT) -> list[dict]:
     """Orthotropic growth (1 + ε along a direction at ``angle_deg``, 1 across) of the unit square,
     pinned at the origin and held against rotation (u_y = 0 at (1, 0)).
 
@@ -106,7 +110,7 @@ def linear_vs_hyperelastic(strains=(0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0), n=4, a
 
 
 # -- Figure 2.2: the solid cylinder ----------------------------------------------------------
-def cylinder_growth(cell_types=("tet4", "tet10"), n_radial=4, n_axial=4, nu=0.3, opts=NewtonOptions()) -> list[dict]:
+def cylinder_growth(cell_types=("tet4", "tet10"), n_radial=4, n_axial=4, nu=0.3, opts=EXACT) -> list[dict]:
     """Cylinder R = 1, H = 2, diag(G) = (1, 1, 2), u_z = 0 on the bottom, rigid motion removed by
     pinning the bottom centre (u_x = u_y = 0) and u_y at (R, 0, 0). Exact: x = (X, Y, 2Z), the
     volume doubles (to round-off: the discrete volume is compared with its own reference)."""
@@ -152,7 +156,7 @@ def strip_arc_problem(n_along: int, n_thick: int, cell_type="tri6", L=1.0, H=0.1
     return mesh, p, exact
 
 
-def strip_arc(levels=((8, 1), (16, 2), (32, 4)), cell_types=("tri6",), L=1.0, H=0.1, opts=NewtonOptions()) -> list[dict]:
+def strip_arc(levels=((8, 1), (16, 2), (32, 4)), cell_types=("tri6",), L=1.0, H=0.1, opts=EXACT) -> list[dict]:
     """Curvature and nodal error of the strip-to-arc case under refinement; the finest tri6
     level's curvature error must be < 1e-3 and the error must fall at each refinement."""
     out = []

@@ -50,6 +50,19 @@ def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray
     return np.ascontiguousarray(x).reshape(batch + (pattern.n,))
 
 
+def check_solver_name(name: str) -> None:
+    """Refuse an unknown backend name (an argument or ``JAXMORPH_LINEAR_SOLVER``) when the solve
+    is traced, not as an error buried in a failed host callback."""
+    from jaxmorph.errors import ParameterError
+    from jaxmorph.solve.linear import BACKENDS, default_backend_name
+
+    resolved = default_backend_name() if name in (None, "auto") else name
+    if resolved not in BACKENDS:
+        src = "JAXMORPH_LINEAR_SOLVER" if name in (None, "auto") else "linear_solver"
+        raise ParameterError(f"unknown linear solver {resolved!r} ({src}); available here: "
+                             f"{sorted(BACKENDS)} (or 'cg' as NewtonOptions(linear_solver='cg'))")
+
+
 def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
                  reuse: bool = False, rtol=None) -> Float[Array, " n"]:
     """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
@@ -64,6 +77,7 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     """
     if name == "cg":
         return cg_solve(pattern, data, b)
+    check_solver_name(name)
     if rtol is None:
         def cb(data, b):
             return _host_solve(pattern, name, reuse, data, b)
