@@ -78,6 +78,7 @@ class WarmResidual:
         self.model, self.params, self.group = model, params, group
         self.counter = counter or SolveCounter()
         self.anchor = None  # (theta, u) of the last accepted equilibrium
+        self._anchor_is_last = False
 
         # compiled once per (model, residual, parameterisation): a second fit with the same
         # residual function reuses them
@@ -97,14 +98,19 @@ class WarmResidual:
     def evaluate(self, z):
         theta = self.theta(z)
         start = (None, None) if self.anchor is None else self.anchor
-        u, status = self.model.solve(theta, *start)
+        # after an accepted evaluation the anchor is the last solve: its factors are held
+        u, status = self.model.solve(theta, *start, fresh=self._anchor_is_last)
+        self._anchor_is_last = False
         self.counter.tick()
         if not bool(status.converged):
             return jnp.full_like(self._r(z, u), jnp.nan), u
         return self._r(z, u), u
 
     def accept(self, z, u):
+        # accept() follows the evaluation of z, so the anchor is the last solve only if no other
+        # evaluation came in between (callers accept right after evaluating)
         self.anchor = (self.theta(z), u)
+        self._anchor_is_last = True
 
     def jacobian(self, z, u):
         return self._jac(z, u)

@@ -84,21 +84,22 @@ class ForwardModel(abc.ABC):
 
     @cached_property
     def _solve(self):
-        def run(theta, start_theta, start_u, active):
+        def run(theta, start_theta, start_u, active, fresh):
             p = self.problem(theta)
-            start = Start(self.problem(start_theta), start_u, active)
+            start = Start(self.problem(start_theta), start_u, active, fresh)
             return equilibrium_with_status(p, start, self.opts, self.policy)
 
         return eqx.filter_jit(run)
 
-    def solve(self, theta, start_theta=None, start_u=None):
+    def solve(self, theta, start_theta=None, start_u=None, fresh: bool = False):
         """``(u, EquilibriumStatus)`` at ``theta``, path-followed from the equilibrium ``start_u`` at
-        ``start_theta`` when given (cold otherwise); one compiled program for both."""
+        ``start_theta`` when given (cold otherwise); one compiled program for both. ``fresh``: the
+        start is this model's last solve (its factors are still held: a sweep's previous point)."""
         theta = jnp.asarray(theta, jnp.float64)
         active = start_u is not None
         st = theta if start_theta is None else jnp.asarray(start_theta, jnp.float64)
         su = jnp.zeros(self.n_free) if start_u is None else jnp.asarray(start_u, jnp.float64)
-        return self._solve(theta, st, su, jnp.asarray(active))
+        return self._solve(theta, st, su, jnp.asarray(active), jnp.asarray(bool(fresh and active)))
 
     @cached_property
     def n_free(self) -> int:

@@ -147,7 +147,8 @@ def run_chunk(model, points: np.ndarray) -> list[dict]:
                 ok = bool(m.pop("ok", True))
                 reason = None if ok else "Newton/continuation did not converge"
             else:
-                u, st = model.solve(theta, *(prev or (None, None)))
+                # the previous point was the last solve of this process: its factors are held
+                u, st = model.solve(theta, *(prev or (None, None)), fresh=prev is not None)
                 if prev is not None and not bool(st.converged):
                     u, st = model.solve(theta)  # retried cold
                 ok = bool(st.converged)

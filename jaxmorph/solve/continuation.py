@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxmorph.errors import ConvergenceError
-from jaxmorph.solve.linsolve import linear_solve
+from jaxmorph.solve.linsolve import held_solve, linear_solve
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
 
@@ -119,24 +119,39 @@ class Start(eqx.Module):
     """A nearby equilibrium to start from: the problem it solves and its free DOFs.
 
     ``active`` (a traced bool) lets one compiled program serve warm and cold solves:
-    ``Start.cold(problem)`` skips the warm path.
+    ``Start.cold(problem)`` skips the warm path. ``fresh`` (traced bool): ``u`` came from the
+    last solve on this pattern (a sweep's previous point), so the factors the solver holds are
+    those of its last Newton iterate and the first predictor needs no assembly.
     """
 
     problem: EnergyProblem
     u: Float[Array, " nf"]
     active: Array = eqx.field(default_factory=lambda: jnp.asarray(True))
+    fresh: Array = eqx.field(default_factory=lambda: jnp.asarray(False))
 
     @classmethod
     def cold(cls, problem: EnergyProblem) -> "Start":
-        return cls(problem, jnp.zeros(problem.n_free), jnp.asarray(False))
+        return cls(problem, jnp.zeros(problem.n_free), jnp.asarray(False), jnp.asarray(False))
 
 
-def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions):
+def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions, held=False):
     """Euler predictor ``u + ds · du/ds`` with ``K du/ds = −∂r/∂s`` at the converged (u, s),
-    shortened until no element inverts (``u`` itself if the tangent is singular). The solve
-    reuses the factors of Newton's last iterate."""
+    shortened until no element inverts (``u`` itself if the tangent is singular).
+
+    ``held`` (traced bool, true only when the last solve on this pattern was a Newton solve that
+    ended at u): K is replaced by the matrix factorised last — Newton's last iterate, a tiny step
+    from u — with no assembly (a predictor needs only first-order accuracy); else, or where no
+    factors are held, K(u) is assembled."""
     g_s = jax.jvp(lambda s_: jax.grad(path.energy)(u, s_), (s,), (jnp.ones_like(s),))[1]
-    d = linear_solve(path.pattern, opts.linear_solver, path.hessian_values(u, s), -g_s, reuse=True)
+
+    def assembled(_):
+        return linear_solve(path.pattern, opts.linear_solver, path.hessian_values(u, s), -g_s, reuse=True)
+
+    if held is False or opts.linear_solver == "cg":
+        d = assembled(None)
+    else:
+        d_held = held_solve(path.pattern, opts.linear_solver, -g_s)
+        d = jax.lax.cond(held & jnp.all(jnp.isfinite(d_held)), lambda _: d_held, assembled, None)
     d = jnp.where(jnp.all(jnp.isfinite(d)), d, 0.0)
 
     def inverted(a):
@@ -181,7 +196,7 @@ def _emit(token, *values):
 
 
 def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Continuation = Continuation(),
-                 token=None, first_phase=0) -> Outcome:
+                 token=None, first_phase=0, fresh=False) -> Outcome:
     """Walk ``paths`` (a tuple of :class:`Homotopy`, tried in order: warm first, then cold) from
     the matching initial states ``u0s`` until one reaches ``s = 1``, starting with path
     ``first_phase`` (traced: 1 skips the warm path). Traceable.
@@ -203,7 +218,10 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
         def body(c):
             s, ds = c["s"], c["ds"]
             s_try = jnp.minimum(1.0, s + ds)
-            x0 = predictor(path, c["u"], s, s_try - s, opts) if policy.predictor else c["u"]
+            # the held factors are those of a Newton solve that ended at u only right after a
+            # successful step of this path (not at its start, not after a failed attempt)
+            held = jnp.where(s > 0, c["last_ok"], (c["phase"] == 0) & fresh)
+            x0 = predictor(path, c["u"], s, s_try - s, opts, held) if policy.predictor else c["u"]
             u_try, info = newton(path, x0, s_try, opts, r_ref)
             ok = info["status"] == CONVERGED
             easy = info["iterations"] <= policy.easy_iterations
@@ -219,7 +237,7 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                 jax.debug.callback(_emit, token, c["phase"], s_try, info["status"], info["iterations"],
                                    ordered=True)
             return dict(c, u=jnp.where(ok, u_try, c["u"]), s=s_new, ds=ds_new, status=status, attempts=k + 1,
-                        failures=failures,
+                        failures=failures, last_ok=ok,
                         iterations=c["iterations"] + info["iterations"],
                         energy=jnp.where(ok, info["energy"], c["energy"]),
                         rs=c["rs"].at[k].set(s_try), rp=c["rp"].at[k].set(c["phase"]),
@@ -227,14 +245,14 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                         rres=c["rres"].at[k].set(info["residuals"]))
 
         c = dict(c, u=jnp.asarray(u0, jnp.float64), s=jnp.zeros(()), ds=jnp.asarray(first_ds, jnp.float64),
-                 status=jnp.full((), RUNNING), failures=jnp.zeros((), int))
+                 status=jnp.full((), RUNNING), failures=jnp.zeros((), int), last_ok=jnp.zeros((), bool))
         return jax.lax.while_loop(cond, body, c)
 
     if token is not None:  # execution starts: the host notes the time (compilation is over)
         jax.debug.callback(_emit, token, -1, 0.0, -1, 0, ordered=True)
     c = dict(u=u_init, s=jnp.zeros(()), ds=jnp.ones(()), status=jnp.full((), RUNNING),
              attempts=jnp.zeros((), int), iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
-             failures=jnp.zeros((), int),
+             failures=jnp.zeros((), int), last_ok=jnp.zeros((), bool),
              phase=jnp.zeros((), int), warm=jnp.zeros((), bool),
              rs=jnp.full(A, jnp.nan), rp=jnp.full(A, -1), rst=jnp.full(A, -1), rit=jnp.zeros(A, int),
              rres=jnp.full((A, n_it + 1), jnp.nan))
@@ -280,10 +298,14 @@ def _first_phase(start: Start | None):
     return 0 if start is None else jnp.where(start.active, 0, 1)
 
 
+def _fresh(start: Start | None):
+    return False if start is None else start.fresh
+
+
 @eqx.filter_jit
 def _solve_jit(problem, start, opts, policy, token):
     paths, u0s = paths_for(problem, start)
-    out = continuation(paths, u0s, opts, policy, token, _first_phase(start))
+    out = continuation(paths, u0s, opts, policy, token, _first_phase(start), _fresh(start))
     return out, problem.full_displacement(out.u, jnp.where(out.converged, 1.0, out.s))
 
 

@@ -129,6 +129,17 @@ class HostBackend(abc.ABC):
         """Free the factors now (subclasses holding native memory free that too)."""
         self._key = None
 
+    def apply_held(self, b: np.ndarray) -> np.ndarray:
+        """Solve with the matrix factorised last (its checked solve: refinement repairs
+        perturbed pivots of an indefinite LDLᵀ); NaN if none is held, or if it fails."""
+        with self._lock:
+            if self._key is None:
+                return np.full(np.shape(b), np.nan)
+            try:
+                return np.asarray(self._solve(np.asarray(b, np.float64)), dtype=np.float64)
+            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError):
+                return np.full(np.shape(b), np.nan)
+
     def _apply_factors(self, b: np.ndarray) -> np.ndarray:
         """The held factors applied to ``b`` (a refinement step: no checks of its own)."""
         return self._solve(b)

@@ -92,6 +92,17 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
                              jnp.asarray(rtol, jnp.float64), vmap_method="expand_dims")
 
 
+def held_solve(pattern: SparsePattern, name: str, b: Float[Array, " n"]) -> Float[Array, " n"]:
+    """The factors the solver holds on ``pattern`` applied to ``b`` — an approximate solve with
+    whatever matrix was factorised last, no assembly, no refinement; NaN if none is held."""
+    check_solver_name(name)
+
+    def cb(b):
+        return pattern.solver(name).apply_held(np.asarray(b, np.float64))
+
+    return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), b, vmap_method="sequential")
+
+
 def symmetric_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"],
                     b: Float[Array, " n"]) -> Float[Array, " n"]:
     """:func:`linear_solve` with reuse of held factors, as a ``custom_linear_solve`` that JAX can
