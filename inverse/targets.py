@@ -288,7 +288,9 @@ def _mesh_points(p: Path):
                              f"or point cloud (e.g. a VTU written by jaxmorph, which carries the displacement)")
     cells = np.concatenate([np.asarray(b.data) for b in m.cells if b.type == vol[0]]).astype(np.int64)
     nodes, how = None, "whole boundary (no 'outer' facet set in the file)"
-    if any(k == "facet_set" or k.startswith("facet:") for k in m.cell_data):
+    if "facet:outer" in m.point_data:  # jaxmorph's solution files flag the facet-set nodes
+        nodes, how = np.nonzero(np.asarray(m.point_data["facet:outer"]).ravel() > 0)[0], "'outer' facet set"
+    elif any(k == "facet_set" or k.startswith("facet:") for k in m.cell_data):
         from jaxmorph.mesh import read_mesh
 
         try:

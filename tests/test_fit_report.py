@@ -296,3 +296,18 @@ def test_converged_fit_reports_values_stds_and_targets(tmp_path, capsys, bilayer
     (row,) = [ln for ln in lines if ln.split()[1:2] == ["tip_deflection"]]
     assert row.split()[4] == "0.001" and abs(float(row.split()[5])) < 1e-3
     assert any("weak or undetermined directions: none" in ln for ln in lines)
+
+
+def test_jaxmorph_solution_vtu_gives_its_deformed_outer_surface(tmp_path):
+    """What ``jaxmorph stomach3d`` writes (write_solution) flags its facet sets, so as a shape
+    target it gives the deformed OUTER surface — not interior, lumen or cut-plane nodes."""
+    from jaxmorph.mesh import tube
+
+    mesh = tube(1.0, [0.5], 2.0, 6, 2, 3, theta_range=(0.0, np.pi), cell_type="tet10")
+    x = np.asarray(mesh.points)
+    u = np.c_[0.1 * x[:, 2], np.zeros(len(x)), 0.05 * x[:, 0]]
+    path = write_solution(tmp_path / "fig.vtu", mesh, u)
+    pts = read_points(path, dim=3)
+    outer = np.unique(np.asarray(mesh.facets["outer"]))
+    assert pts.shape == (len(outer), 3) and len(outer) < len(_boundary_nodes(mesh))
+    np.testing.assert_allclose(np.sort(pts, axis=0), np.sort((x + u)[outer], axis=0), rtol=0, atol=1e-12)

@@ -17,7 +17,8 @@ MESHIO_TYPES = {"tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10
 def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
                    point_data: dict | None = None) -> Path:
     """Write the reference mesh with ``displacement`` (3 components, ParaView's warp-by-vector),
-    region ids and, given ``problem``, stress, first principal stress, J and det G.
+    region ids, facet sets as 0/1 node flags ``facet:<name>`` and, given ``problem``, stress,
+    first principal stress, J and det G.
 
     ``path`` ends in .vtu or .xdmf. Units (``mesh.units``, stress in the moduli's unit) are stored
     as field data names ``units:length``.
@@ -29,6 +30,10 @@ def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
     pts = np.zeros((mesh.n_points, 3))
     pts[:, : mesh.dim] = mesh.points
     pdata = {"displacement": disp}
+    for name, fac in mesh.facets.items():  # facet sets as node flags: a shape target reads "outer"
+        flag = np.zeros(mesh.n_points, dtype=np.int64)
+        flag[np.unique(np.asarray(fac))] = 1
+        pdata[f"facet:{name}"] = flag
     pdata.update(point_data or {})
     cdata = {"region_id": mesh.region_ids()}
     for name, cells in mesh.regions.items():
