@@ -21,7 +21,8 @@ STATUS_TEXT = {CONVERGED: "converged", MAX_ITER: "maximum Newton iterations reac
                LINE_SEARCH_FAILED: "line search found no energy decrease",
                NOT_FINITE: "non-finite energy, residual or Newton direction (singular tangent: "
                            "is a rigid-body motion left unconstrained?)",
-               STAGNATED: "the residual stopped decreasing (no new minimum in stall_iterations iterations)"}
+               STAGNATED: "the residual stopped decreasing (no new minimum in stall_iterations iterations, "
+                          "or not halved in progress_window iterations)"}
 
 
 class NewtonOptions(eqx.Module):
@@ -41,6 +42,10 @@ class NewtonOptions(eqx.Module):
     #: far) for this many iterations — it is circling, not converging; continuation then cuts
     #: the step instead of spending max_iter iterations
     stall_iterations: int = eqx.field(static=True, default=8)
+    #: ... and one that after ``progress_window`` iterations has not brought the residual below
+    #: ``progress_ratio`` × its start (None: no such test)
+    progress_window: int | None = eqx.field(static=True, default=12)
+    progress_ratio: float = eqx.field(static=True, default=0.5)
     #: "auto" (fastest installed direct solver), a backend name, or "cg" (JAX-native)
     linear_solver: str = eqx.field(static=True, default="auto")
     #: inexact Newton with lagged factors: solve each direction to the relative residual
@@ -125,10 +130,13 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
         k1 = k + 1
         better = rn < 0.99 * s["best"]
         since = jnp.where(better, 0, s["since"] + 1)
+        best = jnp.where(better, rn, s["best"])
+        slow = False if opts.progress_window is None else (k1 >= opts.progress_window) & (
+            best > opts.progress_ratio * r0)
         status = jnp.where(~d_finite, NOT_FINITE, jnp.where(~ok, LINE_SEARCH_FAILED,
                            jnp.where(rn <= tol, CONVERGED, jnp.where(k1 >= n, MAX_ITER,
-                                     jnp.where(since >= opts.stall_iterations, STAGNATED, -1)))))
-        return dict(u=un, E=En, g=gn, k=k1, status=status, best=jnp.where(better, rn, s["best"]), since=since,
+                                     jnp.where((since >= opts.stall_iterations) | slow, STAGNATED, -1)))))
+        return dict(u=un, E=En, g=gn, k=k1, status=status, best=best, since=since,
                     hist=s["hist"].at[k1].set(jnp.where(ok, rn, jnp.nan)),
                     steps=s["steps"].at[k].set(jnp.where(ok, ls["a"], 0.0)))
 
