@@ -273,31 +273,18 @@ def compare_with_thesis(records: list[dict]) -> list[dict]:
 def validate_params(params: Stomach2DParams) -> None:
     """Check ``params`` before anything is built (ParameterError naming the field): resolution,
     positive finite dimensions and moduli, layer thicknesses, -1 < ν < 0.5, material, support."""
-    from jaxmorph.materials.base import check_poisson
+    from jaxmorph.scenarios.checks import check_material, check_positive_fields
 
     res = params.mesh_resolution()
     if res.n_theta % 4:
         raise ParameterError(f"stomach2d: resolution n_theta = {res.n_theta} must be a multiple of 4")
-    for name in ("width", "height", "t_endoderm", "t_mesoderm", "t_boundary", "t_liver", "E_endoderm",
-                 "E_mesoderm", "E_liver", "wall_arc_deg"):
-        v = getattr(params, name)
-        try:
-            ok = math.isfinite(float(v)) and float(v) > 0 and not isinstance(v, bool)
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ParameterError(f"stomach2d: {name} must be a finite number > 0, got {v!r}")
+    check_positive_fields("stomach2d", params, ("width", "height", "t_endoderm", "t_mesoderm", "t_boundary",
+                                                "t_liver", "E_endoderm", "E_mesoderm", "E_liver", "wall_arc_deg"))
     if not params.t_boundary < params.t_mesoderm or params.t_endoderm + params.t_mesoderm >= 0.5 * min(
             params.width, params.height):
         raise ParameterError(f"stomach2d: layer thicknesses must satisfy 0 < t_boundary < t_mesoderm and "
                              f"t_endoderm + t_mesoderm < half the width ({0.5 * min(params.width, params.height)} µm)")
-    try:
-        check_poisson(float(params.nu))
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"stomach2d: nu = {params.nu!r}: {exc}") from None
-    if params.material not in ("neo-hookean", "nearly-incompressible"):
-        raise ParameterError(f"stomach2d: unknown material {params.material!r}; use 'neo-hookean' or "
-                             "'nearly-incompressible'")
+    check_material("stomach2d", params.nu, params.material)
     if params.liver_support not in ("free", "clamped"):
         raise ParameterError(f"stomach2d: liver_support must be 'free' or 'clamped', got {params.liver_support!r}")
 

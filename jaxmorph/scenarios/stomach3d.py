@@ -229,26 +229,14 @@ def parse_lambdas(text: str) -> tuple[float, float, float]:
 def validate_params(params: Stomach3DParams) -> None:
     """Check ``params`` before anything is built (ParameterError naming the field): resolution,
     positive finite dimensions and moduli, -1 < ν < 0.5, material, frames, station."""
-    from jaxmorph.materials.base import check_poisson
+    from jaxmorph.scenarios.checks import check_material, check_positive_fields
 
     res = params.mesh_resolution()
     if res.n_theta % 2:
         raise ParameterError(f"stomach3d: resolution n_theta = {res.n_theta} must be even")
-    for name in ("r_lumen", "t_endoderm", "t_mesoderm", "length", "E_endoderm", "E_mesoderm"):
-        v = getattr(params, name)
-        try:
-            ok = math.isfinite(float(v)) and float(v) > 0 and not isinstance(v, bool)
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ParameterError(f"stomach3d: {name} must be a finite number > 0, got {v!r}")
-    try:
-        check_poisson(float(params.nu))
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"stomach3d: nu = {params.nu!r}: {exc}") from None
-    if params.material not in ("neo-hookean", "nearly-incompressible"):
-        raise ParameterError(f"stomach3d: unknown material {params.material!r}; use 'neo-hookean' or "
-                             "'nearly-incompressible'")
+    check_positive_fields("stomach3d", params, ("r_lumen", "t_endoderm", "t_mesoderm", "length", "E_endoderm",
+                                                "E_mesoderm"))
+    check_material("stomach3d", params.nu, params.material)
     if params.frames not in ("analytic", "laplace"):
         raise ParameterError(f"stomach3d: unknown frames {params.frames!r}; use 'analytic' or 'laplace'")
     if not 0.0 <= float(params.station) <= 1.0:
