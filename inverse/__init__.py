@@ -1,5 +1,5 @@
 """Inverse problems on jaxmorph equilibria: parameterisations, targets and losses, gradient-based
-fitting (optax), normalised sensitivities and batched / sharded / resumable parameter sweeps.
+fitting (optax), normalised sensitivities and path-following, resumable parameter sweeps on Dask.
 
 Every gradient here flows through :func:`jaxmorph.solve.implicit.equilibrium` (implicit
 differentiation, one adjoint solve per gradient).
