@@ -1,8 +1,11 @@
 """JAX's persistent compilation cache, as the CLI and sweep workers use it.
 
 ``enable()`` points JAX at ``$JAXMORPH_CACHE_DIR`` (default ``~/.cache/jaxmorph/xla``) so that a
-second run — or a second Dask worker — loads compiled solvers instead of compiling them again.
-Call it before the first compilation; in the Python API it is opt-in (``jaxmorph.compilation_cache.enable()``).
+second run — or a second Dask worker — loads compiled programs instead of compiling them again.
+JAX skips programs with host callbacks ("Not writing persistent cache entry ... because it uses
+host callbacks"), and every solver program calls the host linear solver through one: those are
+compiled in each process. Call it before the first compilation; in the Python API it is opt-in
+(``jaxmorph.compilation_cache.enable()``).
 """
 
 from __future__ import annotations
