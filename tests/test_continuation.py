@@ -169,3 +169,16 @@ def test_an_equilibrium_that_passes_through_itself_is_flagged():
     assert r.self_intersections > 0
     mesh, p, _ = strip_arc_problem(16, 2, "tri6", kappa=math.pi)
     assert solve(p).self_intersections == 0
+
+
+def test_lagged_factor_newton_reaches_the_same_equilibrium_with_fewer_factorisations():
+    from jaxmorph.solve import NewtonOptions
+
+    p = bilayer(1.06)
+    exact = solve(p)
+    backend = p.pattern.solver("auto")
+    f0 = backend.factorizations
+    lagged = solve(p, opts=NewtonOptions(forcing=1e-2))
+    n_lagged = backend.factorizations - f0
+    assert lagged.converged and n_lagged < lagged.iterations  # some directions reused held factors
+    assert np.abs(lagged.u - exact.u).max() <= 1e-8 * np.abs(exact.u).max()
