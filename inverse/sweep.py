@@ -10,8 +10,8 @@
 * Chunks run in-process (``workers=0``) or on Dask: an in-process ``LocalCluster`` of ``workers``
   processes, threads per worker set so that MKL and XLA do not oversubscribe the cores, or an
   existing cluster (``scheduler=ADDRESS``; e.g. SLURM/PBS through dask-jobqueue). Each worker
-  builds the model once from its :class:`ModelSpec` and keeps it (with its compiled solver: JAX's
-  persistent cache does not store programs with host callbacks) for the worker's lifetime.
+  builds the model once from its :class:`ModelSpec` and keeps it, with its compiled solver (loaded
+  from the persistent compilation cache when another process compiled it), for its lifetime.
 * The client is the one writer: each finished chunk's points are appended as JSON lines, flushed
   and fsynced. A killed client leaves at most one truncated last line; ``resume=True`` drops it
   and skips every finished point. A killed worker loses nothing: the scheduler reruns its chunk,

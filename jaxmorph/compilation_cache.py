@@ -2,9 +2,10 @@
 
 ``enable()`` points JAX at ``$JAXMORPH_CACHE_DIR`` (default ``~/.cache/jaxmorph/xla``) so that a
 second run — or a second Dask worker — loads compiled programs instead of compiling them again.
-JAX skips programs with host callbacks ("Not writing persistent cache entry ... because it uses
-host callbacks"), and every solver program calls the host linear solver through one: those are
-compiled in each process. Call it before the first compilation; in the Python API it is opt-in
+The solver programs are stored too: they reach the host sparse solver through XLA FFI custom
+calls (:mod:`jaxmorph.solve.hostcall`), not through ``pure_callback``, whose programs JAX refuses
+to store. A process still traces each program (about a second for a stomach solve) to find its
+cache key. Call it before the first compilation; in the Python API it is opt-in
 (``jaxmorph.compilation_cache.enable()``).
 """
 

@@ -299,6 +299,24 @@ def _callback_error(exc):
     pytest.fail("no error")
 
 
+def _hostcall_error(exc):
+    import jax
+    import jax.numpy as jnp
+
+    from jaxmorph.solve import hostcall
+
+    def target(args, rets, attrs):
+        raise exc
+
+    hostcall.register("jaxmorph_test_cli_raise", target)
+    try:
+        jax.jit(lambda x: hostcall.call("jaxmorph_test_cli_raise", jax.ShapeDtypeStruct((), jnp.float64), x))(
+            1.0).block_until_ready()
+    except Exception as e:  # noqa: BLE001
+        return e
+    pytest.fail("no error")
+
+
 def _equinox_error():
     import equinox as eqx
     import jax.numpy as jnp
@@ -325,8 +343,10 @@ def _equinox_error():
     (lambda: b"\xff".decode("utf-8"), ["utf-8", "byte 0"]),
     (lambda: _callback_error(ValueError("unknown linear solver 'bogus'; available here: ['superlu']")),
      ["unknown linear solver 'bogus'"]),
+    (lambda: _hostcall_error(ValueError("no live sparsity pattern 0123abcd")), ["no live sparsity pattern 0123abcd"]),
     (lambda: _equinox_error(), ["equilibrium: the Newton solve did not converge at t = 0.5"]),
-], ids=["convergence", "permission", "exists", "notadir", "isadir", "json", "utf8", "callback", "equinox"])
+], ids=["convergence", "permission", "exists", "notadir", "isadir", "json", "utf8", "callback", "hostcall",
+        "equinox"])
 def test_failed_run_is_one_line_exit_1(capsys, monkeypatch, make, names):
     try:
         exc = make()
@@ -339,7 +359,7 @@ def test_failed_run_is_one_line_exit_1(capsys, monkeypatch, make, names):
     assert line.startswith("jaxmorph verify: error: ")
     for n in names:
         assert n in line, (n, line)
-    assert "CpuCallback" not in line and "INTERNAL" not in line
+    assert "CpuCallback" not in line and "INTERNAL" not in line and "host call failed" not in line
 
 
 def test_debug_shows_the_traceback_before_or_after_the_command(capsys, monkeypatch, tmp_path):

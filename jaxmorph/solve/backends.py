@@ -134,7 +134,7 @@ class CheckedBackend(HostBackend):
         self.analyze()
         if not np.all(np.isfinite(data)):
             raise ValueError(f"{self.name}: the matrix has non-finite entries")
-        # keep a private copy: the caller's buffer (a pure_callback argument) may not outlive us
+        # keep a private copy: the caller may reuse its buffer
         self._A = self.pattern.csr(np.array(data, dtype=np.float64, copy=True))
         self._anorm = float(abs(self._A).sum(axis=1).max()) if self.pattern.nnz else 0.0
         if self._anorm == 0.0:

@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxmorph.errors import ConvergenceError
+from jaxmorph.solve import hostcall
 from jaxmorph.solve.linsolve import held_solve, linear_solve
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
@@ -189,10 +190,21 @@ _TOKENS = itertools.count(1)
 _SINKS_LOCK = threading.Lock()
 
 
-def _emit(token, *values):
-    sink = _SINKS.get(int(token))
+def _progress_target(args, rets, attrs) -> None:
+    rets[0][...] = 0
+    sink = _SINKS.get(int(args[0]))
     if sink is not None:
-        sink(*(np.asarray(v).item() for v in values))
+        sink(*(np.asarray(v).item() for v in args[1:]))
+
+
+hostcall.register("jaxmorph_progress", _progress_target)
+
+
+def _emit(token, *values):
+    """Report ``values`` to the sink of ``token`` (a custom call with a side effect, so that the
+    program stays cacheable); returns a zero that orders later work after the report."""
+    vals = [jnp.asarray(token, jnp.int64)] + [jnp.asarray(v) for v in values]
+    return hostcall.call("jaxmorph_progress", jax.ShapeDtypeStruct((), jnp.int64), *vals, has_side_effect=True)
 
 
 def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Continuation = Continuation(),
@@ -234,8 +246,7 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                                          jnp.where(failures >= policy.max_failures, TOO_MANY_FAILURES,
                                                    jnp.where(k + 1 >= A, TOO_MANY_ATTEMPTS, RUNNING))))
             if token is not None:
-                jax.debug.callback(_emit, token, c["phase"], s_try, info["status"], info["iterations"],
-                                   ordered=True)
+                _emit(token, c["phase"], s_try, info["status"], info["iterations"])
             return dict(c, u=jnp.where(ok, u_try, c["u"]), s=s_new, ds=ds_new, status=status, attempts=k + 1,
                         failures=failures, last_ok=ok,
                         iterations=c["iterations"] + info["iterations"],
@@ -248,10 +259,11 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                  status=jnp.full((), RUNNING), failures=jnp.zeros((), int), last_ok=jnp.zeros((), bool))
         return jax.lax.while_loop(cond, body, c)
 
+    started = jnp.zeros((), int)
     if token is not None:  # execution starts: the host notes the time (compilation is over)
-        jax.debug.callback(_emit, token, -1, 0.0, -1, 0, ordered=True)
+        started = _emit(token, -1, 0.0, -1, 0)
     c = dict(u=u_init, s=jnp.zeros(()), ds=jnp.ones(()), status=jnp.full((), RUNNING),
-             attempts=jnp.zeros((), int), iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
+             attempts=started, iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
              failures=jnp.zeros((), int), last_ok=jnp.zeros((), bool),
              phase=jnp.zeros((), int), warm=jnp.zeros((), bool),
              rs=jnp.full(A, jnp.nan), rp=jnp.full(A, -1), rst=jnp.full(A, -1), rit=jnp.zeros(A, int),

@@ -3,7 +3,7 @@
 Two families behind one interface:
 
 * host direct solvers (:class:`HostBackend`): scipy/MKL/SuiteSparse factorisations called from
-  JIT-compiled code through ``jax.pure_callback``. The pattern never changes during a solve, so a
+  JIT-compiled code through an XLA custom call (:mod:`jaxmorph.solve.hostcall`). The pattern never changes during a solve, so a
   backend may keep its symbolic analysis across factorisations; the last numeric factorisation is
   kept too, keyed by the matrix values, so that an adjoint solve with the converged Hessian
   reuses it for free.
@@ -28,6 +28,8 @@ class _SolverStore:
     def __init__(self):
         self.solvers: dict[str, "HostBackend"] = {}
         self.lock = threading.Lock()
+        #: the live patterns with this content (compiled code names its pattern by digest)
+        self.patterns: "weakref.WeakSet[SparsePattern]" = weakref.WeakSet()
 
 
 #: one solver store per live pattern content; weak, so it goes when the last such pattern does
@@ -69,6 +71,12 @@ class SparsePattern:
             if store is None:
                 store = _STORES[self._digest] = _SolverStore()
         self._store = store  # strong: the store lives while a pattern with this content does
+        store.patterns.add(self)
+
+    @property
+    def digest(self) -> str:
+        """The content hash (SHA-1 of n, indptr, indices): stable across processes."""
+        return self._digest
 
     def solver(self, name: str | None = "auto") -> "HostBackend":
         """The host backend ``name`` (``"auto"``: the default) on this pattern, built on first use."""
@@ -103,6 +111,16 @@ class SparsePattern:
         counts = np.bincount(self.rows[up], minlength=self.n)
         indptr = np.concatenate([[0], np.cumsum(counts)])
         return sp.csr_matrix((np.asarray(data)[up], self.indices[up], indptr), shape=(self.n, self.n))
+
+
+def pattern_by_digest(digest: str) -> SparsePattern:
+    """A live pattern with content ``digest`` (what a compiled solve names), or LookupError."""
+    with _STORES_LOCK:
+        store = _STORES.get(digest)
+    for p in list(store.patterns) if store is not None else []:
+        return p
+    raise LookupError(f"no live sparsity pattern {digest[:12]}…: the problem this compiled solve "
+                      "was built for has been garbage-collected")
 
 
 class HostBackend(abc.ABC):

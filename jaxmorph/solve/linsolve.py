@@ -21,7 +21,8 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxmorph.solve.krylov import cg_solve, csr_matvec
-from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve import hostcall
+from jaxmorph.solve.linear import SparsePattern, pattern_by_digest
 
 __all__ = ["linear_solve", "symmetric_solve", "release"]
 
@@ -63,14 +64,29 @@ def check_solver_name(name: str) -> None:
                              f"{sorted(BACKENDS)} (or 'cg' as NewtonOptions(linear_solver='cg'))")
 
 
+def _solve_target(args, rets, attrs) -> None:
+    pattern = pattern_by_digest(attrs["pattern"])
+    rtol = args[2] if len(args) > 2 else None
+    rets[0][...] = _host_solve(pattern, attrs["solver"], attrs["reuse"] == "1", args[0], args[1], rtol)
+
+
+def _held_target(args, rets, attrs) -> None:
+    rets[0][...] = pattern_by_digest(attrs["pattern"]).solver(attrs["solver"]).apply_held(args[0])
+
+
+hostcall.register("jaxmorph_linear_solve", _solve_target)
+hostcall.register("jaxmorph_held_solve", _held_target)
+
+
 def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
                  reuse: bool = False, rtol=None) -> Float[Array, " n"]:
     """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
 
     ``name``: ``"cg"`` for the JAX-native conjugate gradients, else a host backend name (or
-    ``"auto"``) called through one ``jax.pure_callback``. Vmappable: a batch of right-hand sides
-    with one matrix is one multi-RHS back-substitution. A failed factorisation returns NaN (the
-    backend keeps the reason in ``last_error``), which Newton reports as a singular tangent.
+    ``"auto"``) called as one XLA custom call (:mod:`~jaxmorph.solve.hostcall`: cacheable, unlike
+    ``pure_callback``). Vmappable: a batch of right-hand sides with one matrix is one multi-RHS
+    back-substitution. A failed factorisation returns NaN (the backend keeps the reason in
+    ``last_error``), which Newton reports as a singular tangent.
     ``rtol`` (a traced scalar): an inexact solve suffices — refinement with the factors held
     from an earlier matrix until the relative residual is below it, refactorising only if that
     does not happen within a few steps (lagged-factor Newton).
@@ -78,29 +94,18 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     if name == "cg":
         return cg_solve(pattern, data, b)
     check_solver_name(name)
-    if rtol is None:
-        def cb(data, b):
-            return _host_solve(pattern, name, reuse, data, b)
-
-        return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
-                                 vmap_method="expand_dims")
-
-    def cb_inexact(data, b, rtol):
-        return _host_solve(pattern, name, True, data, b, rtol)
-
-    return jax.pure_callback(cb_inexact, jax.ShapeDtypeStruct(b.shape, jnp.float64), data, b,
-                             jnp.asarray(rtol, jnp.float64), vmap_method="expand_dims")
+    out = jax.ShapeDtypeStruct(b.shape, jnp.float64)
+    args = (data, b) if rtol is None else (data, b, jnp.asarray(rtol, jnp.float64))
+    return hostcall.call("jaxmorph_linear_solve", out, *args, vmap_method="expand_dims",
+                         pattern=pattern.digest, solver=str(name), reuse="1" if (reuse or rtol is not None) else "0")
 
 
 def held_solve(pattern: SparsePattern, name: str, b: Float[Array, " n"]) -> Float[Array, " n"]:
     """The factors the solver holds on ``pattern`` applied to ``b`` — an approximate solve with
     whatever matrix was factorised last, no assembly, no refinement; NaN if none is held."""
     check_solver_name(name)
-
-    def cb(b):
-        return pattern.solver(name).apply_held(np.asarray(b, np.float64))
-
-    return jax.pure_callback(cb, jax.ShapeDtypeStruct(b.shape, jnp.float64), b, vmap_method="sequential")
+    return hostcall.call("jaxmorph_held_solve", jax.ShapeDtypeStruct(b.shape, jnp.float64), b,
+                         pattern=pattern.digest, solver=str(name))
 
 
 def symmetric_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"],
