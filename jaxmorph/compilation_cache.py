@@ -20,7 +20,7 @@ def cache_dir() -> Path:
     return Path(os.environ.get("JAXMORPH_CACHE_DIR", Path.home() / ".cache" / "jaxmorph" / "xla"))
 
 
-def enable(min_compile_seconds: float = 0.5) -> Path | None:
+def enable(min_compile_seconds: float = 0.0) -> Path | None:
     """Enable the persistent cache (idempotent); returns its folder, or None if it cannot be used
     (a read-only home must not stop a run: a one-line note goes to stderr)."""
     import jax

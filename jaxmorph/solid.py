@@ -146,7 +146,12 @@ class SolidProblem(EnergyProblem):
             u, dN, w, mat, Gi, dG = args
             Fd = jnp.eye(d) + jnp.einsum("ai,qaj->qij", u, dN)
             C = jax.vmap(jax.hessian(psi), in_axes=(0, 0, 0, None))(Fd, Gi, dG, mat)  # (Q,i,K,j,L)
-            Ke = jnp.einsum("q,qaK,qiKjL,qbL->aibj", w, dN, C, dN)
+            Cw = C * w[:, None, None, None, None]
+            # Σ_qKL dN_qaK Cw_qiKjL dN_qbL as unrolled sums of broadcast products, which XLA fuses
+            # into loops; its einsum (tiny batched dots and transposes) took 2.3x as long (tet10)
+            T = sum(dN[:, :, None, None, None, K] * Cw[:, None, :, K] for K in range(d))  # (Q,a,i,j,L)
+            Ke = sum(T[q, :, :, None, :, L] * dN[q, None, None, :, None, L]
+                     for q in range(dN.shape[0]) for L in range(d))  # (a,i,b,j)
             return Ke.reshape(k * d, k * d)
 
         xs = (ue, self.dNdX, self.wdet, self.material, Ginv, detG)

@@ -104,7 +104,9 @@ class Continuation(eqx.Module):
         easy_iterations: a step that converges within this many iterations doubles the increment.
         warm_attempts: attempts a warm path may use before the cold path takes over.
         max_failures: give up after this many failed Newton solves on one path (a continuation
-            that keeps failing is not going to reach full growth; fail fast).
+            that keeps failing is not going to reach full growth; fail fast). 5 with the Newton
+            stall tests 6/8: stomach3d λR = 0.01 ends in 118 Newton iterations instead of 194,
+            λR = 50 in 54 instead of 118; the beam keeps its 43 (benchmarks/README.md).
     """
 
     steps: int = eqx.field(static=True, default=2)
@@ -113,7 +115,7 @@ class Continuation(eqx.Module):
     max_attempts: int = eqx.field(static=True, default=64)
     easy_iterations: int = eqx.field(static=True, default=5)
     warm_attempts: int = eqx.field(static=True, default=6)
-    max_failures: int = eqx.field(static=True, default=6)
+    max_failures: int = eqx.field(static=True, default=5)
 
 
 class Start(eqx.Module):

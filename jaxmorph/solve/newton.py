@@ -41,10 +41,10 @@ class NewtonOptions(eqx.Module):
     #: give up on a solve whose residual has not reached a new minimum (below 0.99 × the best so
     #: far) for this many iterations — it is circling, not converging; continuation then cuts
     #: the step instead of spending max_iter iterations
-    stall_iterations: int = eqx.field(static=True, default=8)
+    stall_iterations: int = eqx.field(static=True, default=6)
     #: ... and one that after ``progress_window`` iterations has not brought the residual below
     #: ``progress_ratio`` × its start (None: no such test)
-    progress_window: int | None = eqx.field(static=True, default=12)
+    progress_window: int | None = eqx.field(static=True, default=8)
     progress_ratio: float = eqx.field(static=True, default=0.5)
     #: "auto" (fastest installed direct solver), a backend name, or "cg" (JAX-native)
     linear_solver: str = eqx.field(static=True, default="auto")
