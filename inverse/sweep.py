@@ -124,47 +124,89 @@ def _failure_text(status) -> str:
             f"after {int(status.attempts)} attempts)")
 
 
-def run_chunk(model, points: np.ndarray) -> list[dict]:
-    """Path-follow ``model`` through ``points`` (C, P): one record per point with ``ok``,
-    ``reason``, ``metrics``, ``seconds``, ``iterations`` and ``warm`` (path-followed, no cold
-    fallback). ``model`` is a ForwardModel, a :class:`ModelSpec` (built once per process) or a
-    plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following)."""
+#: the point whose solve was the last one of this process (its factors are the held ones)
+_LAST_SOLVED: dict = {"key": None}
+
+
+def _theta_key(theta) -> bytes:
+    return np.asarray(theta, np.float64).tobytes()
+
+
+def solve_point(model, theta, prev=None, fresh: bool | None = None) -> tuple[dict, tuple | None]:
+    """One sweep point: ``model`` path-followed from ``prev = (theta, u)`` (None: a cold solve);
+    a failed warm solve is retried cold. Returns (record, the start for the next point: this
+    equilibrium, or ``prev`` where this point failed). ``fresh``: ``prev`` was this process's
+    last solve (default: known from the process's own record)."""
     import jax
 
     from inverse.models import ForwardModel
+
+    theta = np.asarray(theta, np.float64)
+    t0 = time.perf_counter()
+    rec = dict(iterations=0, warm=False)
+    state = prev
+    try:
+        if not isinstance(model, ForwardModel):
+            m = {k: float(np.asarray(v)) for k, v in jax.device_get(model(theta)).items()}
+            ok = bool(m.pop("ok", True))
+            reason = None if ok else "Newton/continuation did not converge"
+        else:
+            if fresh is None:
+                fresh = prev is not None and _LAST_SOLVED["key"] == _theta_key(prev[0])
+            _LAST_SOLVED["key"] = None
+            u, st = model.solve(theta, *(prev or (None, None)), fresh=bool(fresh and prev is not None))
+            if prev is not None and not bool(st.converged):
+                u, st = model.solve(theta)  # retried cold
+            ok = bool(st.converged)
+            rec.update(iterations=int(st.iterations), warm=bool(st.warm))
+            m = {k: float(v) for k, v in jax.device_get(model.metrics_at_jit(theta, u)).items()} if ok else {}
+            reason = None if ok else _failure_text(st)
+            if ok:
+                state = (theta, np.asarray(u))
+                _LAST_SOLVED["key"] = _theta_key(theta)
+    except (RuntimeError, FloatingPointError, ArithmeticError) as exc:
+        # a run-time failure of this point (e.g. a host solver error); programming errors propagate
+        ok, m, reason = False, {}, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
+    if ok and not all(np.isfinite(v) for v in m.values()):
+        ok, reason = False, "non-finite metric"
+    rec.update(ok=ok, reason=reason, metrics=m, seconds=time.perf_counter() - t0)
+    return rec, state
+
+
+def run_chunk(model, points: np.ndarray) -> list[dict]:
+    """Path-follow ``model`` through ``points`` (C, P) in this process: one record per point with
+    ``ok``, ``reason``, ``metrics``, ``seconds``, ``iterations`` and ``warm`` (path-followed, no
+    cold fallback). ``model`` is a ForwardModel, a :class:`ModelSpec` (built once per process)
+    or a plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following)."""
     from jaxmorph import compilation_cache
 
     compilation_cache.enable()
     if isinstance(model, ModelSpec):
         model = _model_for(model)
-    path_following = isinstance(model, ForwardModel)
     out, prev = [], None
     for theta in np.asarray(points, np.float64):
-        t0 = time.perf_counter()
-        rec = dict(iterations=0, warm=False)
-        try:
-            if not path_following:
-                m = {k: float(np.asarray(v)) for k, v in jax.device_get(model(theta)).items()}
-                ok = bool(m.pop("ok", True))
-                reason = None if ok else "Newton/continuation did not converge"
-            else:
-                # the previous point was the last solve of this process: its factors are held
-                u, st = model.solve(theta, *(prev or (None, None)), fresh=prev is not None)
-                if prev is not None and not bool(st.converged):
-                    u, st = model.solve(theta)  # retried cold
-                ok = bool(st.converged)
-                rec.update(iterations=int(st.iterations), warm=bool(st.warm))
-                m = {k: float(v) for k, v in jax.device_get(model.metrics_at_jit(theta, u)).items()} if ok else {}
-                reason = None if ok else _failure_text(st)
-                prev = (theta, u) if ok else prev
-        except (RuntimeError, FloatingPointError, ArithmeticError) as exc:
-            # a run-time failure of this point (e.g. a host solver error); programming errors propagate
-            ok, m, reason = False, {}, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
-        if ok and not all(np.isfinite(v) for v in m.values()):
-            ok, reason = False, "non-finite metric"
-        rec.update(ok=ok, reason=reason, metrics=m, seconds=time.perf_counter() - t0)
+        rec, prev = solve_point(model, theta, prev)
         out.append(rec)
     return out
+
+
+def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None) -> tuple[list[dict], tuple | None]:
+    """A Dask task: a few consecutive points of a chain, path-followed from the previous task's
+    result ``(records, state)`` (None: the chain's cold start). Returns ``(records, state)``.
+
+    A task holds several points because the worker's communication with the client, while it
+    solves, slows its solves (each host call waits for the GIL): per-point tasks took 0.45 s a
+    point against 0.33 s on the coarse stomach."""
+    from jaxmorph import compilation_cache
+
+    compilation_cache.enable()
+    model = _model_for(spec) if isinstance(spec, ModelSpec) else spec
+    state = None if prev_result is None else prev_result[1]
+    out = []
+    for theta in np.asarray(points, np.float64):
+        rec, state = solve_point(model, theta, state)
+        out.append(rec)
+    return out, state
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,10 +242,19 @@ def _repair(path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 # the driver
 # ---------------------------------------------------------------------------------------------
-def default_chunk_size(n_points: int, workers: int) -> int:
-    """About two chunks per worker (each chunk starts cold; equal chunks balance the load),
-    4–32 points each."""
-    return int(min(32, max(4, -(-n_points // (2 * max(workers, 1))))))
+def default_chunk_size(n_points: int, workers: int, distributed: bool = True) -> int:
+    """On Dask, one path-followed chain per worker (each chain starts cold, ~3 warm points'
+    time), at most 256 points long; in process, chunks of 32 points (what a killed run may redo)."""
+    if not distributed:
+        return int(min(32, max(1, n_points)))
+    return int(min(256, max(1, -(-n_points // max(workers, 1)))))
+
+
+def _links(idx: list, per_link: int = 8) -> list[list]:
+    """A chain cut into tasks of about ``per_link`` points (progress and what a killed worker loses)."""
+    n = max(1, -(-len(idx) // per_link))
+    size = -(-len(idx) // n)
+    return [idx[i:i + size] for i in range(0, len(idx), size)]
 
 
 def worker_env(threads: int) -> dict:
@@ -258,7 +309,8 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
     ``model``: a :class:`ModelSpec` (required for Dask workers), a ForwardModel or a plain point
     function (in-process only). ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a
     local Dask cluster; ``scheduler`` (an address) or ``client`` uses an existing one.
-    ``on_chunk(records)`` is called after each chunk is written. Returns this run's records.
+    ``on_chunk(records)`` is called after each write (a chunk in process, a task on Dask).
+    Returns this run's records.
     """
     out = Path(out)
     if out.exists() and not resume:
@@ -275,8 +327,11 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
     distributed = scheduler is not None or client is not None or workers >= 1
     if distributed and not isinstance(model, ModelSpec):
         raise ParameterError("a Dask sweep needs a ModelSpec (workers build the model themselves)")
-    cs = chunk_size or default_chunk_size(len(todo), workers if distributed else 1)
-    chunks = [todo[i:i + cs] for i in range(0, len(todo), cs)]
+
+    def cut(workers_total):
+        cs = chunk_size or default_chunk_size(len(todo), workers_total, distributed)
+        return [todo[i:i + cs] for i in range(0, len(todo), cs)]
+
     records: list[dict] = []
     bar = _progress_bar(len(todo), progress)
 
@@ -294,7 +349,7 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
 
     with open(out, "a") as f:
         if not distributed:
-            for idx in chunks:
+            for idx in cut(1):
                 write(idx, run_chunk(model, points[idx]), f)
         else:
             from distributed import Client, as_completed
@@ -308,9 +363,21 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
                 if pin is not None:
                     client.register_plugin(pin)
             try:
-                futures = {client.submit(run_chunk, model, points[idx], pure=False): idx for idx in chunks}
+                # each chunk is a chain of tasks of a few points, each started from its
+                # predecessor's last equilibrium; Dask runs a chain's next task where its input
+                # lies (the worker that holds the factors), the client writes each task's points
+                # as it completes, and a killed worker's tasks are rerun from the last state
+                # Dask still holds
+                # (earlier chains first: a worker finishes its chain before it starts another,
+                # so that each point is the process's next solve after its predecessor)
+                futures = {}
+                for c, idx in enumerate(cut(max(1, sum(client.nthreads().values())))):
+                    prev = None
+                    for links in _links(idx):
+                        prev = client.submit(run_link, model, points[links], prev, pure=False, priority=-c)
+                        futures[prev] = links
                 for fut in as_completed(list(futures), loop=client.loop):
-                    write(futures[fut], fut.result(), f)
+                    write(futures.pop(fut), fut.result()[0], f)
             finally:
                 if own_cluster is not None:
                     client.close()

@@ -26,6 +26,9 @@ def enable(min_compile_seconds: float = 0.0) -> Path | None:
     import jax
 
     cache = cache_dir()
+    if (jax.config.jax_compilation_cache_dir == str(cache)
+            and jax.config.jax_persistent_cache_min_compile_time_secs == min_compile_seconds):
+        return cache  # already on: a config update would cost the next call of every jitted function
     try:
         cache.mkdir(parents=True, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", str(cache))

@@ -213,3 +213,15 @@ def test_width_ratio_csv_and_chamfer(tmp_path):
     assert float(chamfer(a, a)) == 0.0
     c = float(chamfer(a, a + [0.1, 0, 0]))  # each point is at most 0.1 from its shifted twin
     assert 0 < c <= 0.01 + 1e-15
+
+
+def test_dask_chains_one_per_worker_cut_into_tasks():
+    from inverse.sweep import _links, default_chunk_size
+
+    assert default_chunk_size(64, 2) == 32 and default_chunk_size(64, 1) == 64
+    assert default_chunk_size(1000, 2) == 256  # long chains are cut (each chain starts cold)
+    assert default_chunk_size(64, 1, distributed=False) == 32
+    idx = list(range(30))
+    links = _links(idx)
+    assert sum(links, []) == idx and max(map(len, links)) <= 8 and len(links) == 4
+    assert _links([5, 6]) == [[5, 6]]
