@@ -33,6 +33,9 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+# compilation is part of what is measured: no persistent cache in this process (or its children,
+# unless they are given a cache folder of their own)
+os.environ.setdefault("JAXMORPH_CACHE_DIR", "off")
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(HERE))

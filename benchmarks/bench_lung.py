@@ -93,9 +93,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(HERE))
     import jaxmorph  # noqa: F401
     from common import run_parts
-    from jaxmorph.cli import _enable_compilation_cache
+    from jaxmorph import compilation_cache
 
-    _enable_compilation_cache()
+    compilation_cache.enable()
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="jaxmorph_lung_"))
     fns = {"cases": lambda: cases(args.resolution, work, args.resume), "convergence": convergence}
     run_parts(Path(args.out), {k: fns[k] for k in (args.part or list(fns))}, args.resume, always=("cases",))

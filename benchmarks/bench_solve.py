@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -16,6 +17,9 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# compilation is part of what is measured: no persistent cache in this process (or its children,
+# unless they are given a cache folder of their own)
+os.environ.setdefault("JAXMORPH_CACHE_DIR", "off")
 sys.path.insert(0, str(HERE))
 
 SIZES = {"cube": [10, 16, 24, 33], "beam": [4, 8, 12, 16]}

@@ -103,10 +103,10 @@ def main(argv=None) -> int:
 
     sys.path.insert(0, str(HERE.parent))
     import jaxmorph  # noqa: F401
-    from jaxmorph.cli import _enable_compilation_cache
+    from jaxmorph import compilation_cache
     from common import run_parts
 
-    _enable_compilation_cache()
+    compilation_cache.enable()
     fns = {"convergence": convergence, "scenarios": lambda: scenarios(args.resolution), "stomach2d": stomach2d}
     run_parts(Path(args.out), {k: fns[k] for k in (args.part or list(fns))}, args.resume)
     return 0

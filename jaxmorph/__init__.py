@@ -2,11 +2,17 @@
 
 Importing the package switches JAX to double precision (``jax_enable_x64``): growth problems at
 finite strain and the relative residuals of 1e-10 that the verification asks for need float64.
+It also turns on JAX's persistent compilation cache in ``~/.cache/jaxmorph/xla`` (see
+:mod:`jaxmorph.compilation_cache`; ``JAXMORPH_CACHE_DIR`` moves it, ``=off`` leaves it off).
 """
 
 import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
+
+from jaxmorph import compilation_cache as _cc  # noqa: E402
+
+_cc.enable_default()  # the persistent compilation cache (JAXMORPH_CACHE_DIR=off: not used)
 
 __version__ = "0.1.0"
 

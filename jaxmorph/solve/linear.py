@@ -193,7 +193,7 @@ class HostBackend(abc.ABC):
             try:
                 if reuse and self._key is not None:
                     x = self._refine(data, b) if rtol is None else \
-                        self._refine(data, b, max_iter=6, rtol=max(float(rtol), 1e-13))
+                        self._krylov(data, b, rtol=max(float(rtol), 1e-13))
                     if x is not None:
                         return x
                 self.factorize(data)
@@ -202,6 +202,33 @@ class HostBackend(abc.ABC):
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 self._key = None
                 return np.full(b.shape, np.nan)
+
+    #: inner iterations an inexact (lagged-factor) solve may take before it refactorises
+    krylov_max_iter: int = 20
+
+    def _krylov(self, data, b, rtol: float):
+        """An inexact solve of ``K(data) x = b`` to relative residual ``rtol`` by GMRES
+        preconditioned with the held factors (of an earlier tangent: lagged-factor
+        Newton–Krylov); None when that takes more than :attr:`krylov_max_iter` iterations — the
+        held factors are too far from K(data) and it is time to refactorise."""
+        if b.ndim != 1:
+            return None
+        key = hashlib.sha1(data.tobytes()).digest()
+        if key == self._key:
+            return np.asarray(self._solve(b), dtype=np.float64)
+        A = self.pattern.csr(data)
+        n = self.pattern.n
+        M = spla.LinearOperator((n, n), matvec=lambda r: self._apply_factors(np.asarray(r, np.float64)),
+                                dtype=np.float64)
+        x, info = spla.gmres(A, b, x0=self._apply_factors(b), rtol=rtol, atol=0.0, M=M,
+                             restart=self.krylov_max_iter, maxiter=1)
+        if info != 0 or not np.all(np.isfinite(x)):
+            return None
+        r = b - A @ x
+        if not np.linalg.norm(r) <= rtol * (np.linalg.norm(b) or 1.0) * 1.01:
+            return None
+        self.refinements += 1
+        return x
 
     def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13, backward: float = 1e-14,
                 stalled_ok: float = 1e-12):
