@@ -190,7 +190,9 @@ def main():
 
     parts = {k: (lambda f=f: dict(f(args), load_average=os.getloadavg())) for k, f in PARTS.items()
              if not args.only or k in args.only}
-    run_parts(HERE / "results" / "inverse.json", parts, resume=args.resume or bool(args.only))
+    # --only reruns those parts and keeps the others' results; --resume skips parts already done
+    run_parts(HERE / "results" / "inverse.json", parts, resume=args.resume or bool(args.only),
+              always=() if args.resume else tuple(args.only or ()))
 
 
 if __name__ == "__main__":

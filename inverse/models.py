@@ -103,7 +103,10 @@ class ForwardModel(abc.ABC):
 
     @cached_property
     def n_free(self) -> int:
-        return int(self.problem(jnp.ones(len(self.param_names))).n_free)
+        # by abstract evaluation: building a problem eagerly compiles each of its small ops
+        # (~60 programs, 1.6 s in a fresh sweep worker)
+        shape = jax.eval_shape(self.problem, jax.ShapeDtypeStruct((len(self.param_names),), jnp.float64))
+        return int(shape.n_free)
 
     def metrics_at(self, theta, u) -> dict:
         """Metrics of the known equilibrium ``u`` at ``theta``; derivatives in ``theta`` by the
