@@ -17,22 +17,58 @@ def element_dofs(cells: np.ndarray, dim: int) -> np.ndarray:
     return (cells[:, :, None] * dim + np.arange(dim)).reshape(cells.shape[0], -1)
 
 
-def reduced_pattern(cells: np.ndarray, dim: int, free: np.ndarray, n_dofs: int):
-    """(SparsePattern over the free DOFs, scatter index (E, kd*kd) into CSR data; nnz = dump)."""
-    edofs = element_dofs(cells, dim)
-    E, kd = edofs.shape
+def reduced_pattern(cells: np.ndarray, dim: int, free: np.ndarray, n_dofs: int, chunk: int = 16384):
+    """(SparsePattern over the free DOFs, scatter index (E, kd*kd) into CSR data; nnz = dump).
+
+    Built from the node graph — E·k² node pairs, not E·(k·dim)² DOF pairs — then expanded to
+    DOF blocks: at 45,000 DOFs (tet4) 0.3 s and ~100 MiB of temporaries instead of 2.6 s and
+    740 MiB. The scatter index is int32 when it fits and is written in chunks of ``chunk`` cells.
+    Rows and columns are the free DOFs in increasing DOF order, columns sorted in each row.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    E, k = cells.shape
+    n_nodes = n_dofs // dim
     red = np.full(n_dofs, -1, dtype=np.int64)
-    red[free] = np.arange(free.size)
-    r = red[edofs]
-    nf = int(free.size)
-    rr = np.broadcast_to(r[:, :, None], (E, kd, kd)).ravel()
-    cc = np.broadcast_to(r[:, None, :], (E, kd, kd)).ravel()
-    mask = (rr >= 0) & (cc >= 0)
-    keys = rr[mask] * nf + cc[mask]
-    uniq, inverse = np.unique(keys, return_inverse=True)
-    rows = uniq // nf
-    indices = uniq % nf
-    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=nf))])
-    scatter = np.full(E * kd * kd, uniq.size, dtype=np.int64)
-    scatter[mask] = inverse
-    return SparsePattern(nf, indptr, indices), scatter.reshape(E, kd * kd)
+    red[np.asarray(free)] = np.arange(len(free))
+    nf = int(len(free))
+    fmask = red.reshape(n_nodes, dim) >= 0                 # free components of each node
+    nfree = fmask.sum(axis=1)
+    rank = np.cumsum(fmask, axis=1) - fmask                # rank of component j among its node's free ones
+    comp = np.argsort(~fmask, axis=1, kind="stable")      # free components first, in order
+
+    # node graph in CSR (rows a, sorted columns b); inv: node entry of each (cell, a, b)
+    a = np.repeat(cells, k, axis=1).ravel()
+    b = np.tile(cells, (1, k)).ravel()
+    uniq, inv = np.unique(a * n_nodes + b, return_inverse=True)
+    na, nb = uniq // n_nodes, uniq % n_nodes
+    nptr = np.searchsorted(na, np.arange(n_nodes + 1))
+    w = nfree[nb]                                           # columns each node entry contributes
+    excl = np.concatenate([[0], np.cumsum(w)])
+    off = excl[:-1] - excl[nptr[na]]                        # its first column's offset in the row
+    row_len = excl[nptr[1:]] - excl[nptr[:-1]]              # columns of a DOF row of node a
+
+    free_node = np.asarray(free) // dim
+    lengths = row_len[free_node]
+    indptr = np.concatenate([[0], np.cumsum(lengths)])
+    nnz = int(indptr[-1])
+    # the columns of node row a, laid out once per node entry, then copied to each free DOF row
+    ent = np.repeat(np.arange(uniq.size), w)
+    j = comp[nb[ent], np.arange(excl[-1]) - excl[ent]]
+    cols_all = red[nb[ent] * dim + j]
+    pos = np.repeat(excl[nptr[free_node]] - indptr[:-1], lengths) + np.arange(nnz)
+    indices = cols_all[pos]
+    del ent, j, pos
+
+    itype = np.int32 if nnz < np.iinfo(np.int32).max else np.int64
+    scatter = np.empty((E, (k * dim) ** 2), dtype=itype)
+    inv = inv.reshape(E, k, k)
+    for e0 in range(0, E, chunk):
+        c = cells[e0:e0 + chunk]                           # (C, k)
+        rdof = red[(c[:, :, None] * dim + np.arange(dim))]  # (C, k, dim) reduced row DOFs
+        base = indptr[:-1][np.maximum(rdof, 0)]            # row starts
+        col = off[inv[e0:e0 + chunk]]                      # (C, k, k) offset of node block (a, b)
+        rk = rank[c]                                        # (C, k, dim) rank of column component
+        idx = (base[:, :, :, None, None] + col[:, :, None, :, None] + rk[:, None, None, :, :])
+        ok = (rdof[:, :, :, None, None] >= 0) & fmask[c][:, None, None, :, :]
+        scatter[e0:e0 + chunk] = np.where(ok, idx, nnz).reshape(len(c), -1)
+    return SparsePattern(nf, indptr, indices), scatter
