@@ -135,6 +135,11 @@ class SolidProblem(EnergyProblem):
         with the shape-function gradients. It equals ``jax.hessian`` of the element energy
         (:meth:`element_hessians_autodiff`, the test reference) at a fraction of the cost.
         """
+        xs, one = self._hessian_parts(u_free, t)
+        return jax.lax.map(one, xs, batch_size=min(batch_size, self.cells.shape[0]))
+
+    def _hessian_parts(self, u_free, t):
+        """(per-element inputs with leading axis E, the element tangent of one element's inputs)."""
         _, Ginv, detG = self.growth.at(t)
         ue = self.full_displacement(u_free, t)[self.cells]
         k, d = ue.shape[1], ue.shape[2]
@@ -154,8 +159,7 @@ class SolidProblem(EnergyProblem):
                      for q in range(dN.shape[0]) for L in range(d))  # (a,i,b,j)
             return Ke.reshape(k * d, k * d)
 
-        xs = (ue, self.dNdX, self.wdet, self.material, Ginv, detG)
-        return jax.lax.map(one, xs, batch_size=min(batch_size, ue.shape[0]))
+        return (ue, self.dNdX, self.wdet, self.material, Ginv, detG), one
 
     def element_hessians_autodiff(self, u_free, t=1.0) -> Float[Array, "E kd kd"]:
         """``jax.hessian`` of each element energy (slow; the reference for tests)."""
@@ -169,11 +173,29 @@ class SolidProblem(EnergyProblem):
 
         return jax.vmap(one)(ue, self.dNdX, self.wdet, self.material, Ginv, detG)
 
-    def hessian_values(self, u_free, t=1.0) -> Float[Array, " nnz"]:
-        """Values of the reduced tangent stiffness in ``pattern``'s CSR order."""
-        # the barrier keeps XLA from fusing the scatter into the element loop (4x slower on CPU)
-        Ke = jax.lax.optimization_barrier(self.element_hessians(u_free, t))
-        data = jnp.zeros(self.pattern.nnz + 1, Ke.dtype).at[self.scatter.ravel()].add(Ke.ravel())
+    def hessian_values(self, u_free, t=1.0, batch_entries: int = 1_000_000) -> Float[Array, " nnz"]:
+        """Values of the reduced tangent stiffness in ``pattern``'s CSR order.
+
+        Assembled in batches of about ``batch_entries`` element-matrix entries, each summed into
+        the CSR values as it is made: the (E, kd, kd) element tangents never exist at once
+        (96 MiB of a 45,000-DOF tet4 cube, 180 MiB on the fine tet10 stomach)."""
+        xs, one = self._hessian_parts(u_free, t)
+        E, kd2 = self.scatter.shape
+        data = jnp.zeros(self.pattern.nnz + 1, jnp.result_type(float))
+
+        def add(data, xb, sb):
+            # the barrier keeps XLA from fusing the scatter into the element loop (4x slower on CPU)
+            Ke = jax.lax.optimization_barrier(jax.vmap(one)(xb))
+            return data.at[sb.ravel()].add(Ke.ravel())
+
+        B = max(256, batch_entries // kd2)
+        nb = E // B if E > B else 0
+        if nb:
+            head = jax.tree_util.tree_map(lambda x: x[:nb * B].reshape(nb, B, *x.shape[1:]), (xs, self.scatter))
+            data, _ = jax.lax.scan(lambda c, z: (add(c, *z), None), data, head)
+        if nb * B < E:
+            tail = jax.tree_util.tree_map(lambda x: x[nb * B:], (xs, self.scatter))
+            data = add(data, *tail)
         return data[:-1]
 
     def self_intersections(self, u_full) -> int:
