@@ -1,21 +1,22 @@
-"""Parameter sweeps: path-following through the grid, chunks as Dask tasks, resumable JSONL.
+"""Parameter sweeps: path-following through the grid, chains of Dask tasks, resumable JSONL.
 
 * A grid ``'lz=0.8:1.3:11,lr=0.8:1.2:5'`` is the Cartesian product of ``linspace`` axes (every
   stretch ratio must be > 0).
 * The points are ordered along a boustrophedon path (:func:`path_order`: neighbours on the path
-  are neighbours in the grid) and cut into chunks of consecutive points. A chunk is one task:
-  its first point is solved cold, each next one path-followed from its neighbour's equilibrium
-  (:meth:`inverse.models.ForwardModel.solve` with a start); a point whose warm solve fails is
-  retried cold, and if that fails too it is recorded with its reason.
-* Chunks run in-process (``workers=0``) or on Dask: an in-process ``LocalCluster`` of ``workers``
-  processes, threads per worker set so that MKL and XLA do not oversubscribe the cores, or an
+  are neighbours in the grid) and cut into chunks of consecutive points (on Dask, one per
+  worker). A chunk's first point is solved cold, each next one path-followed from its
+  neighbour's equilibrium (:meth:`inverse.models.ForwardModel.solve` with a start); a point whose
+  warm solve fails is retried cold, and if that fails too it is recorded with its reason.
+* Chunks run in-process (``workers=0``) or on Dask as a chain of tasks of ~8 points, each handed
+  its predecessor's last equilibrium: on an in-process ``LocalCluster`` of ``workers``
+  processes, threads per worker set so that MKL and XLA do not oversubscribe the cores, or on an
   existing cluster (``scheduler=ADDRESS``; e.g. SLURM/PBS through dask-jobqueue). Each worker
   builds the model once from its :class:`ModelSpec` and keeps it, with its compiled solver (loaded
   from the persistent compilation cache when another process compiled it), for its lifetime.
-* The client is the one writer: each finished chunk's points are appended as JSON lines, flushed
-  and fsynced. A killed client leaves at most one truncated last line; ``resume=True`` drops it
-  and skips every finished point. A killed worker loses nothing: the scheduler reruns its chunk,
-  whose records the client writes once, when it completes.
+* The client is the one writer: each finished chunk's or task's points are appended as JSON
+  lines, flushed and fsynced. A killed client leaves at most one truncated last line;
+  ``resume=True`` drops it and skips every finished point. A killed worker loses nothing: the
+  scheduler reruns its tasks, whose records the client writes once, when each completes.
 """
 
 from __future__ import annotations
@@ -178,25 +179,16 @@ def run_chunk(model, points: np.ndarray) -> list[dict]:
     ``ok``, ``reason``, ``metrics``, ``seconds``, ``iterations`` and ``warm`` (path-followed, no
     cold fallback). ``model`` is a ForwardModel, a :class:`ModelSpec` (built once per process)
     or a plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following)."""
-    from jaxmorph import compilation_cache
-
-    compilation_cache.enable()
-    if isinstance(model, ModelSpec):
-        model = _model_for(model)
-    out, prev = [], None
-    for theta in np.asarray(points, np.float64):
-        rec, prev = solve_point(model, theta, prev)
-        out.append(rec)
-    return out
+    return run_link(model, points)[0]
 
 
 def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None) -> tuple[list[dict], tuple | None]:
     """A Dask task: a few consecutive points of a chain, path-followed from the previous task's
     result ``(records, state)`` (None: the chain's cold start). Returns ``(records, state)``.
 
-    A task holds several points because the worker's communication with the client, while it
-    solves, slows its solves (each host call waits for the GIL): per-point tasks took 0.45 s a
-    point against 0.33 s on the coarse stomach."""
+    A task holds several points because the worker's communication with the client while it
+    solves slows its solves (its event loop and the solver's host calls share one core and the
+    GIL): per-point tasks took 0.45 s a point against 0.33 s on the coarse stomach."""
     from jaxmorph import compilation_cache
 
     compilation_cache.enable()
