@@ -27,8 +27,9 @@ def _problem(cell_type):
 @pytest.mark.parametrize("cell_type", ["tri3", "tri6", "tet4", "tet10"])
 def test_assembled_tangent_equals_dense_hessian(cell_type):
     _, p, u = _problem(cell_type)
-    H = jax.hessian(p.energy)(u)
-    K = p.pattern.csr(np.asarray(p.hessian_values(u))).toarray()
+    # jitted: eagerly, each primitive of the dense Hessian is compiled on its own (~17 s)
+    H = jax.jit(jax.hessian(lambda v: p.energy(v)))(u)
+    K = p.pattern.csr(np.asarray(jax.jit(lambda v: p.hessian_values(v))(u))).toarray()
     np.testing.assert_allclose(K, np.asarray(H), atol=1e-12 * np.abs(H).max())
     np.testing.assert_allclose(K, K.T, atol=1e-13 * np.abs(K).max())
 
