@@ -133,11 +133,11 @@ def _theta_key(theta) -> bytes:
     return np.asarray(theta, np.float64).tobytes()
 
 
-def solve_point(model, theta, prev=None, fresh: bool | None = None) -> tuple[dict, tuple | None]:
+def solve_point(model, theta, prev=None) -> tuple[dict, tuple | None]:
     """One sweep point: ``model`` path-followed from ``prev = (theta, u)`` (None: a cold solve);
     a failed warm solve is retried cold. Returns (record, the start for the next point: this
-    equilibrium, or ``prev`` where this point failed). ``fresh``: ``prev`` was this process's
-    last solve (default: known from the process's own record)."""
+    equilibrium, or ``prev`` where this point failed). When ``prev`` was this process's last
+    solve, its factors are still held and the predictor uses them (``fresh``)."""
     import jax
 
     from inverse.models import ForwardModel
@@ -152,10 +152,9 @@ def solve_point(model, theta, prev=None, fresh: bool | None = None) -> tuple[dic
             ok = bool(m.pop("ok", True))
             reason = None if ok else "Newton/continuation did not converge"
         else:
-            if fresh is None:
-                fresh = prev is not None and _LAST_SOLVED["key"] == _theta_key(prev[0])
+            fresh = prev is not None and _LAST_SOLVED["key"] == _theta_key(prev[0])
             _LAST_SOLVED["key"] = None
-            u, st = model.solve(theta, *(prev or (None, None)), fresh=bool(fresh and prev is not None))
+            u, st = model.solve(theta, *(prev or (None, None)), fresh=fresh)
             if prev is not None and not bool(st.converged):
                 u, st = model.solve(theta)  # retried cold
             ok = bool(st.converged)

@@ -285,6 +285,15 @@ def _command_raising(monkeypatch, exc, start=True):
     monkeypatch.setattr(cli, "_cmd_verify", cmd)
 
 
+def _raised(run):
+    """The exception that running the compiled ``run()`` raises."""
+    try:
+        run().block_until_ready()
+    except Exception as e:  # noqa: BLE001
+        return e
+    pytest.fail("no error")
+
+
 def _callback_error(exc):
     import jax
     import jax.numpy as jnp
@@ -292,11 +301,10 @@ def _callback_error(exc):
     def cb(x):
         raise exc
 
-    try:
-        jax.jit(lambda x: jax.pure_callback(cb, jax.ShapeDtypeStruct((), jnp.float64), x))(1.0).block_until_ready()
-    except Exception as e:  # noqa: BLE001
-        return e
-    pytest.fail("no error")
+    return _raised(lambda: jax.jit(lambda x: jax.pure_callback(cb, jax.ShapeDtypeStruct((), jnp.float64), x))(1.0))
+
+
+_HOSTCALL_RAISES: list = []  # the registered target raises the exception of the current case
 
 
 def _hostcall_error(exc):
@@ -306,15 +314,12 @@ def _hostcall_error(exc):
     from jaxmorph.solve import hostcall
 
     def target(args, rets, attrs):
-        raise exc
+        raise _HOSTCALL_RAISES[-1]
 
-    hostcall.register("jaxmorph_test_cli_raise", target)
-    try:
-        jax.jit(lambda x: hostcall.call("jaxmorph_test_cli_raise", jax.ShapeDtypeStruct((), jnp.float64), x))(
-            1.0).block_until_ready()
-    except Exception as e:  # noqa: BLE001
-        return e
-    pytest.fail("no error")
+    _HOSTCALL_RAISES.append(exc)
+    hostcall.register("jaxmorph_test_cli_raise", target)  # once per process: later cases reuse it
+    out = jax.ShapeDtypeStruct((), jnp.float64)
+    return _raised(lambda: jax.jit(lambda x: hostcall.call("jaxmorph_test_cli_raise", out, x))(1.0))
 
 
 def _equinox_error():
@@ -325,11 +330,7 @@ def _equinox_error():
     def f(x):
         return eqx.error_if(x, x < 0, "equilibrium: the Newton solve did not converge at t = 0.5")
 
-    try:
-        f(jnp.array(-1.0)).block_until_ready()
-    except Exception as e:  # noqa: BLE001
-        return e
-    pytest.fail("no error")
+    return _raised(lambda: f(jnp.array(-1.0)))
 
 
 @pytest.mark.parametrize("make, names", [
