@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from jaxmorph.cli import finite, integer, positive, start_run
+from jaxmorph.cli_args import finite, integer, positive, start_run
 
 
 def _check_model_args(args) -> None:

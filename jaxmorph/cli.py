@@ -25,64 +25,11 @@ import re
 import sys
 from pathlib import Path
 
+from jaxmorph.cli_args import finite, integer, poisson, positive, start_run
 from jaxmorph.errors import JaxmorphError, ParameterError
-from jaxmorph.io.parse import parse_number
 from jaxmorph.io.paths import prepare_output_dir
 
 USAGE, FAILED, INTERRUPTED = 2, 1, 130
-
-
-# ----------------------------------------------------------------------------------------------
-# strict values for argparse (never eval; NaN, inf and garbage refused with the flag named)
-# ----------------------------------------------------------------------------------------------
-def _number(check=None, name: str = "number"):
-    def conv(text):
-        try:
-            v = parse_number(text)
-        except ParameterError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-        if check is not None:
-            why = check(v)
-            if why:
-                raise argparse.ArgumentTypeError(f"{text!r}: {why}")
-        return v
-
-    conv.__name__ = name
-    return conv
-
-
-def _poisson_check(v):
-    from jaxmorph.materials.base import check_poisson
-
-    try:
-        check_poisson(v)
-    except ParameterError as exc:
-        return str(exc)
-    return None
-
-
-#: a finite number
-finite = _number(name="finite number")
-#: a finite number > 0
-positive = _number(lambda v: None if v > 0 else "must be > 0", "positive number")
-#: a Poisson ratio of a compressible law, -1 < ν < 0.5
-poisson = _number(_poisson_check, "Poisson ratio")
-
-
-def integer(minimum: int | None = None):
-    """An argparse type: a plain integer (digits with an optional sign), at least ``minimum``."""
-
-    def conv(text):
-        s = str(text).strip()
-        if not re.fullmatch(r"[+-]?\d{1,18}", s):
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
-        v = int(s)
-        if minimum is not None and v < minimum:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be ≥ {minimum}")
-        return v
-
-    conv.__name__ = "integer"
-    return conv
 
 
 # ----------------------------------------------------------------------------------------------
@@ -159,17 +106,6 @@ def error_message(exc: BaseException) -> str | None:
         msg = runtime_error_message(exc)
         return None if msg is None else _one_line(msg)
     return None
-
-
-def start_run(args) -> None:
-    """Mark the end of a command's validation: an error from here on is a failed run (exit 1),
-    not a refused command line (exit 2). Under :func:`main`, also enables the persistent
-    compilation cache (so that refused commands never touch it)."""
-    args._started = True
-    hook = getattr(args, "_on_start", None)
-    if hook is not None:
-        args._on_start = None
-        hook()
 
 
 def refuse(args, exc: BaseException) -> int:
@@ -301,9 +237,9 @@ def _add_stomach_parsers(sub) -> None:
 def _cmd_lung(args) -> int:
     """Thesis chapter 5: morphogen flux on the lung-bud epithelium and the shell's growth."""
     from jaxmorph.io.parse import parse_numbers
+    from jaxmorph.scenarios.lung import run as lr
     from jaxmorph.scenarios.lung.geometry import LungGeometry
     from jaxmorph.scenarios.lung.model import LungParams
-    from jaxmorph.scenarios.lung import run as lr
 
     def params(**geo):
         base = dict(case=args.case, L=args.L, thickness=args.thickness, axes_of=args.axes_of,
