@@ -431,7 +431,7 @@ def main(argv=None) -> int:
 
     from jaxmorph.solve import backends as _bk
 
-    backends = args.backends or (_bk.available_backends()
+    backends = args.backends or (linear.available_backends()
                                  + (sorted(_bk.EXTRA_BACKENDS) if args.extra else []))
     sizes = QUICK if args.quick else (args.sizes or list(SIZES))
     sizes = [s if s in SIZES else next(k for k in SIZES if k.endswith(s) or k == s) for s in sizes]

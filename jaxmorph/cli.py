@@ -187,7 +187,7 @@ def check_environment() -> None:
     name = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
     if not name or name == "auto":
         return
-    from jaxmorph.solve.backends import available_backends
+    from jaxmorph.solve.linear import available_backends
 
     known = available_backends()
     if name not in known:

@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 from jaxmorph.errors import JaxmorphError
 from jaxmorph.solve import linear
-from jaxmorph.solve.backends import SingularMatrixError, available_backends
+from jaxmorph.solve.linear import SingularMatrixError, available_backends
 
 NAMES = sorted(linear.BACKENDS)
 

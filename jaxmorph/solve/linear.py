@@ -1,25 +1,31 @@
-"""Linear solvers for the Newton step ``K d = -r`` on a fixed sparsity pattern.
+"""The sparsity pattern of the Newton step ``K d = -r`` and the registry of host solvers.
 
-Two families behind one interface:
+* :class:`SparsePattern`: a fixed symmetric CSR pattern; it owns the host solvers built on it
+  (``pattern.solver(name)``), so their symbolic analysis and factors live as long as the
+  problems and compiled code that hold the pattern.
+* :data:`BACKENDS`: the host direct solvers installed here by name (scipy/MKL/SuiteSparse
+  factorisations, one module per family in :mod:`jaxmorph.solve.backends`), the default choice
+  (:func:`default_backend_name`) and :func:`make_backend`.
 
-* host direct solvers (:class:`HostBackend`): scipy/MKL/SuiteSparse factorisations called from
-  JIT-compiled code through an XLA custom call (:mod:`jaxmorph.solve.hostcall`). The pattern never changes during a solve, so a
-  backend may keep its symbolic analysis across factorisations; the last numeric factorisation is
-  kept too, keyed by the matrix values, so that an adjoint solve with the converged Hessian
-  reuses it for free.
-* JAX-native Krylov solvers (vmappable, GPU-friendly), see :mod:`jaxmorph.solve.krylov`.
+Compiled code reaches them through :func:`jaxmorph.solve.linsolve.linear_solve` (an XLA custom
+call, :mod:`jaxmorph.solve.hostcall`); the JAX-native Krylov solver is :mod:`jaxmorph.solve.krylov`.
 """
 
 from __future__ import annotations
 
-import abc
 import hashlib
+import os
 import threading
 import weakref
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+
+from jaxmorph.solve.backends import INSTALLED, HostBackend, LinearSolverError, SingularMatrixError
+
+__all__ = ["BACKENDS", "HostBackend", "LinearSolverError", "PREFERENCE", "SingularMatrixError",
+           "SparsePattern", "available_backends", "default_backend_name", "make_backend",
+           "pattern_by_digest", "register_backend"]
 
 
 class _SolverStore:
@@ -123,174 +129,23 @@ def pattern_by_digest(digest: str) -> SparsePattern:
                       "was built for has been garbage-collected")
 
 
-class HostBackend(abc.ABC):
-    """A direct solver for matrices with one fixed pattern.
+#: the host backends by name: those installed here, and any :func:`register_backend` adds
+BACKENDS: dict[str, type[HostBackend]] = dict(INSTALLED)
 
-    Subclasses implement :meth:`_factorize` and :meth:`_solve`; this class keeps the last
-    factorisation and refactorises only when the values change.
-    """
-
-    name: str = "abstract"
-
-    def __init__(self, pattern: SparsePattern):
-        self.pattern = pattern
-        self._key = None
-        self._lock = threading.Lock()
-        self.last_error: str | None = None
-        self.factorizations = 0  # counters, for tests and benchmarks
-        self.refinements = 0
-
-    @abc.abstractmethod
-    def _factorize(self, data: np.ndarray) -> None: ...
-
-    def release(self) -> None:
-        """Free the factors now (subclasses holding native memory free that too)."""
-        self._key = None
-
-    def apply_held(self, b: np.ndarray) -> np.ndarray:
-        """Solve with the matrix factorised last (its checked solve: refinement repairs
-        perturbed pivots of an indefinite LDLᵀ); NaN if none is held, or if it fails."""
-        with self._lock:
-            if self._key is None:
-                return np.full(np.shape(b), np.nan)
-            try:
-                return np.asarray(self._solve(np.asarray(b, np.float64)), dtype=np.float64)
-            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError):
-                return np.full(np.shape(b), np.nan)
-
-    def _apply_factors(self, b: np.ndarray) -> np.ndarray:
-        """The held factors applied to ``b`` (a refinement step: no checks of its own)."""
-        return self._solve(b)
-
-    @abc.abstractmethod
-    def _solve(self, b: np.ndarray) -> np.ndarray: ...
-
-    def factorize(self, data: np.ndarray) -> None:
-        data = np.ascontiguousarray(data, dtype=np.float64)
-        key = hashlib.sha1(data.tobytes()).digest()
-        if key != self._key:
-            self._key = None
-            self._factorize(data)
-            self._key = key
-            self.factorizations += 1
-
-    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False, rtol: float | None = None) -> np.ndarray:
-        """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m).
-
-        With ``reuse``, a factorisation of *other* values is kept and used as a preconditioner
-        for iterative refinement on ``K(data)`` (the adjoint/tangent solve at the converged state
-        reuses the factors of Newton's last iterate, whose tangent differs from the converged one
-        by the last, tiny step); only if refinement stalls is ``K(data)`` factorised. ``rtol``
-        (with ``reuse``): the relative residual that suffices — an inexact Newton direction
-        (lagged factors) — reached within a few refinement steps or else refactorised.
-        """
-        b = np.asarray(b, dtype=np.float64)
-        data = np.ascontiguousarray(data, dtype=np.float64)
-        with self._lock:
-            # One convention for failure: a singular or unsolvable tangent returns NaN (the
-            # reason is kept in ``last_error``); Newton then stops with status NOT_FINITE and
-            # ``solve`` raises ConvergenceError instead of continuing on a wrong direction.
-            try:
-                if reuse and self._key is not None:
-                    x = self._refine(data, b) if rtol is None else \
-                        self._krylov(data, b, rtol=max(float(rtol), 1e-13))
-                    if x is not None:
-                        return x
-                self.factorize(data)
-                return np.asarray(self._solve(b), dtype=np.float64)
-            except (RuntimeError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                self._key = None
-                return np.full(b.shape, np.nan)
-
-    #: inner iterations an inexact (lagged-factor) solve may take before it refactorises
-    krylov_max_iter: int = 20
-
-    def _krylov(self, data, b, rtol: float):
-        """An inexact solve of ``K(data) x = b`` to relative residual ``rtol`` by GMRES
-        preconditioned with the held factors (of an earlier tangent: lagged-factor
-        Newton–Krylov); None when that takes more than :attr:`krylov_max_iter` iterations — the
-        held factors are too far from K(data) and it is time to refactorise."""
-        if b.ndim != 1:
-            return None
-        key = hashlib.sha1(data.tobytes()).digest()
-        if key == self._key:
-            return np.asarray(self._solve(b), dtype=np.float64)
-        A = self.pattern.csr(data)
-        n = self.pattern.n
-        M = spla.LinearOperator((n, n), matvec=lambda r: self._apply_factors(np.asarray(r, np.float64)),
-                                dtype=np.float64)
-        x, info = spla.gmres(A, b, x0=self._apply_factors(b), rtol=rtol, atol=0.0, M=M,
-                             restart=self.krylov_max_iter, maxiter=1)
-        if info != 0 or not np.all(np.isfinite(x)):
-            return None
-        r = b - A @ x
-        if not np.linalg.norm(r) <= rtol * (np.linalg.norm(b) or 1.0) * 1.01:
-            return None
-        self.refinements += 1
-        return x
-
-    def _refine(self, data, b, max_iter: int = 30, rtol: float = 1e-13, backward: float = 1e-14,
-                stalled_ok: float = 1e-12):
-        """Iterative refinement on ``K(data)`` preconditioned by the held factors. Done when the
-        relative residual is below ``rtol`` or the normwise backward error
-        ``‖r‖ / (‖A‖ ‖x‖ + ‖b‖)`` below ``backward`` (what a fresh backward-stable solve gives,
-        whatever the conditioning); a stall is accepted at ``stalled_ok`` (round-off floor of
-        an ill-conditioned K), else None: the held factors are too far from K(data)."""
-        key = hashlib.sha1(data.tobytes()).digest()
-        x = np.asarray(self._solve(b), dtype=np.float64)
-        if key == self._key:
-            return x
-        A = self.pattern.csr(data)
-        anorm = float(abs(A).sum(axis=1).max()) if self.pattern.nnz else 0.0
-        bn = np.linalg.norm(b) or 1.0
-
-        def eta(x, r):
-            return float(np.max(np.abs(r)) / (anorm * np.max(np.abs(x)) + np.max(np.abs(b)) + 1e-300))
-
-        r = b - A @ x
-        rn = np.linalg.norm(r)
-        for _ in range(max_iter):
-            if rn <= rtol * bn or eta(x, r) <= backward:
-                self.refinements += 1
-                return x
-            x_new = x + self._apply_factors(r)
-            r_new = b - A @ x_new
-            rn_new = np.linalg.norm(r_new)
-            if not rn_new < 0.5 * rn:  # stalled
-                if eta(x, r) <= stalled_ok:
-                    self.refinements += 1
-                    return x
-                return None
-            x, r, rn = x_new, r_new, rn_new
-            rn = rn_new
-        return None
-
-
-class SuperLUBackend(HostBackend):
-    """scipy's SuperLU with a minimum-degree ordering on A + Aᵀ (right for symmetric FE matrices)."""
-
-    name = "superlu"
-
-    def _factorize(self, data):
-        A = self.pattern.csr(data).tocsc()
-        self._lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
-
-    def _solve(self, b):
-        return self._lu.solve(b)
-
-    def release(self):
-        self._lu = None
-        super().release()
-
-
-BACKENDS: dict[str, type[HostBackend]] = {"superlu": SuperLUBackend}
+#: fastest first, from benchmarks/results/linear.json (2-core x86-64, P1/P2 elasticity 5k–100k DOFs)
+PREFERENCE = ("pardiso", "mumps", "cholmod", "superlu")
 
 
 def register_backend(cls: type[HostBackend]) -> type[HostBackend]:
+    """Add a :class:`HostBackend` subclass to :data:`BACKENDS` under its ``name``."""
     BACKENDS[cls.name] = cls
     return cls
+
+
+def available_backends() -> list[str]:
+    """The registered backend names, in the order of the default choice, then the others."""
+    first = [n for n in PREFERENCE if n in BACKENDS]
+    return first + sorted(n for n in BACKENDS if n not in first)
 
 
 def default_backend_name() -> str:
@@ -298,10 +153,6 @@ def default_backend_name() -> str:
 
     ``JAXMORPH_LINEAR_SOLVER`` in the environment overrides the choice.
     """
-    import os
-
-    from jaxmorph.solve.backends import PREFERENCE
-
     env = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
     if env and env != "auto":
         return env
@@ -309,14 +160,11 @@ def default_backend_name() -> str:
 
 
 def make_backend(name: str | None, pattern: SparsePattern) -> HostBackend:
+    """A new host backend ``name`` (None / ``"auto"``: the default) on ``pattern``; ValueError
+    for a name not registered here."""
     name = default_backend_name() if name in (None, "auto") else name
     try:
         cls = BACKENDS[name]
     except KeyError:
         raise ValueError(f"unknown linear solver {name!r}; available here: {sorted(BACKENDS)}") from None
     return cls(pattern)
-
-
-# registers the optional backends (pardiso, mumps, cholmod, klu) that import here; at the bottom
-# because backends.py imports this module
-import jaxmorph.solve.backends  # noqa: E402,F401

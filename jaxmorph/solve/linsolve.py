@@ -21,7 +21,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxmorph.solve.krylov import cg_solve, csr_matvec
-from jaxmorph.solve import hostcall
+import jaxmorph.solve.hostcall as hostcall
 from jaxmorph.solve.linear import SparsePattern, pattern_by_digest
 
 __all__ = ["linear_solve", "symmetric_solve", "release"]
