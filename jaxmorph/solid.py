@@ -199,7 +199,7 @@ class SolidProblem(EnergyProblem):
         return data[:-1]
 
     def self_intersections(self, u_full) -> int:
-        from jaxmorph.metrics.overlap import solid_self_intersections
+        from jaxmorph.mesh.overlap import solid_self_intersections
 
         return int(len(solid_self_intersections(np.asarray(self.points), np.asarray(self.cells), np.asarray(u_full))))
 

@@ -132,7 +132,7 @@ def test_a_strip_grown_fifty_fold_ends_fast_and_never_silently():
     by the stagnation test) or converges — then to a state that passes through itself, which
     must be flagged."""
     from jaxmorph.errors import ConvergenceError
-    from jaxmorph.metrics.intersection import SelfIntersectionWarning
+    from jaxmorph.mesh.intersection import SelfIntersectionWarning
     from jaxmorph.solve import Continuation
 
     import warnings
@@ -158,8 +158,8 @@ def test_an_equilibrium_that_passes_through_itself_is_flagged():
     contact) to a state that passes through itself: solve() must say so."""
     import math
 
-    from jaxmorph.metrics.intersection import SelfIntersectionWarning
-    from jaxmorph.metrics.overlap import solid_self_intersections
+    from jaxmorph.mesh.intersection import SelfIntersectionWarning
+    from jaxmorph.mesh.overlap import solid_self_intersections
     from jaxmorph.scenarios.verification import strip_arc_problem
 
     mesh, p, exact = strip_arc_problem(32, 2, "tri6", kappa=2 * math.pi * 1.3)

@@ -17,7 +17,8 @@ import jaxmorph  # noqa: F401
 from jaxmorph.materials import NeoHookean
 from jaxmorph.metrics import (IntersectionReport, SelfIntersectionWarning, p2_to_linear, shell_self_intersection,
                               surfaces_self_intersection, triangle_intersections)
-from jaxmorph.metrics.intersection import _grid_pairs, _narrow, _shell_surfaces
+from jaxmorph.mesh.intersection import _shell_surfaces
+from jaxmorph.mesh.tritri import _grid_pairs, _narrow
 from jaxmorph.shell import capped_tube, cylinder, hemisphere, plate, shell_problem
 
 MAT = NeoHookean.from_E_nu(1.0, 0.3)

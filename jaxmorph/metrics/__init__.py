@@ -15,14 +15,14 @@ from jaxmorph.metrics.stomach import (  # noqa: E402
 
 __all__ += ["BendingMetrics", "cell_principal_stresses", "centreline_fit", "face_tilt", "max_principal_stress",
             "section_metrics", "tube_metrics"]
-from jaxmorph.metrics.intersection import (  # noqa: E402
+from jaxmorph.mesh.intersection import (  # noqa: E402
     IntersectionReport,
     SelfIntersectionWarning,
     p2_to_linear,
     shell_self_intersection,
     surfaces_self_intersection,
-    triangle_intersections,
 )
+from jaxmorph.mesh.tritri import triangle_intersections  # noqa: E402
 
 __all__ += ["IntersectionReport", "SelfIntersectionWarning", "p2_to_linear", "shell_self_intersection",
             "surfaces_self_intersection", "triangle_intersections"]

@@ -32,7 +32,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxmorph.errors import ConvergenceError
-from jaxmorph.solve import hostcall
+import jaxmorph.solve.hostcall as hostcall
 from jaxmorph.solve.linsolve import held_solve, linear_solve
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
@@ -428,7 +428,7 @@ def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptio
     if result.converged:
         result.self_intersections = problem.self_intersections(u_full)
         if result.self_intersections:
-            from jaxmorph.metrics.intersection import SelfIntersectionWarning
+            from jaxmorph.mesh.intersection import SelfIntersectionWarning
 
             warnings.warn(SelfIntersectionWarning(
                 f"the equilibrium passes through itself: {result.self_intersections} pairs of boundary facets of "
