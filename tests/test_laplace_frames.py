@@ -7,8 +7,8 @@ import jaxmorph  # noqa: F401
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import ParameterError
 from jaxmorph.growth import cylindrical_frames
-from jaxmorph.growth.laplace import (curve_frames, frames_from_first_direction, laplace_frames,
-                                     laplace_potential, laplace_tube_frames)
+from jaxmorph.transport.laplace_frames import (curve_frames, frames_from_first_direction, laplace_frames,
+                                               laplace_potential, laplace_tube_frames)
 from jaxmorph.mesh import annulus, tube
 
 

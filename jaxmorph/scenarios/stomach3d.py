@@ -311,7 +311,7 @@ class Stomach3DModel:
         if params.frames == "analytic":
             self.frames = cylindrical_frames(geo.xq, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
         elif params.frames == "laplace":
-            from jaxmorph.growth.laplace import laplace_tube_frames
+            from jaxmorph.transport.laplace_frames import laplace_tube_frames
 
             self.frames = laplace_tube_frames(mesh, "start", "end")
         else:

@@ -1,5 +1,7 @@
 """Local growth frames from a Laplace potential (thesis section 3.1.2) and about a curve.
 
+Here, not in :mod:`jaxmorph.growth`: the potential is a diffusion solve (:mod:`jaxmorph.transport`).
+
 The thesis's method: solve ``∇²q = 0`` with ``q = 1`` on an inlet facet set, ``q = 0`` on an
 outlet set and ``n·∇q = 0`` elsewhere. The streamlines of ``∇q`` follow the curve of the domain,
 so the first basis vector is ``e1 = ∇q / |∇q|`` (pointing from the inlet towards the outlet:
@@ -21,6 +23,7 @@ import numpy as np
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import ParameterError
 from jaxmorph.mesh import Mesh
+from jaxmorph.transport.diffusion import solve_diffusion
 
 __all__ = ["laplace_potential", "frames_from_first_direction", "laplace_frames", "laplace_tube_frames",
            "curve_frames"]
@@ -29,8 +32,6 @@ __all__ = ["laplace_potential", "frames_from_first_direction", "laplace_frames",
 def laplace_potential(mesh: Mesh, inlet, outlet):
     """Nodal potential q (N,) with q = 1 on ``inlet``, q = 0 on ``outlet`` (facet-set names, node
     indices or predicates), no flux elsewhere; returns the :class:`DiffusionSolution`."""
-    from jaxmorph.transport.diffusion import solve_diffusion
-
     return solve_diffusion(mesh, 1.0, [(inlet, 1.0), (outlet, 0.0)])
 
 
