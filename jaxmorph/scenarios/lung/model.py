@@ -45,7 +45,7 @@ from jaxmorph.shell import fix, shell_problem, symmetry_plane
 from jaxmorph.solve import Continuation, NewtonOptions, solve
 from jaxmorph.solve.implicit import equilibrium
 from jaxmorph.transport import diffusion_operator, facet_quadrature, solve_diffusion
-from jaxmorph.transport.diffusion import _edge_midpoints
+from jaxmorph.transport import edge_midpoints
 from jaxmorph.elements import get_element
 
 __all__ = ["LungParams", "LungModel", "PROFILES", "FluxProjection"]
@@ -142,7 +142,7 @@ def _flux_projection(mesh, name: str, out_nodes: np.ndarray) -> FluxProjection:
     c = pos[fac[:, :3]]
     M = sp.csr_matrix((Me.ravel(), (np.repeat(c, 3, axis=1).ravel(), np.tile(c, (1, 3)).ravel())),
                       shape=(corners.size, corners.size)).toarray()
-    mids, ends = _edge_midpoints(fac)
+    mids, ends = edge_midpoints(fac)
     mpos = -np.ones(mesh.n_points, np.int64)
     mpos[mids] = np.arange(mids.size)
     kind = np.where(pos[out_nodes] >= 0, 0, 1)
