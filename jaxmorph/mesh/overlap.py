@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxmorph.mesh.topology import boundary_facets
 from jaxmorph.mesh.intersection import p2_to_linear
+from jaxmorph.mesh.topology import boundary_facets
 from jaxmorph.mesh.tritri import triangle_intersections
 
 _CELL_TYPE = {(2, 3): "tri3", (2, 6): "tri6", (3, 4): "tet4", (3, 10): "tet10"}

@@ -172,7 +172,7 @@ class PardisoBackend(HostBackend):
     #: the mtypes tried in order; ``(-2,)`` for LDLᵀ only, ``(2,)`` for SPD only
     mtypes: tuple[int, ...] = (2, -2)
 
-    def __init__(self, pattern: SparsePattern):
+    def __init__(self, pattern):
         super().__init__(pattern)
         lib = _load_mkl()
         n = pattern.n
