@@ -8,10 +8,10 @@ from jaxmorph.mesh.generators import (
     cylinder,
     quarter_cylinder,
     rectangle,
-    to_quadratic,
     tube,
     unit_square,
 )
+from jaxmorph.mesh.structured import to_quadratic
 from jaxmorph.mesh.quality import cell_quality, check_mesh, merge_coincident_nodes, orient_cells
 from jaxmorph.mesh.io import read_mesh, write_mesh
 from jaxmorph.mesh.topology import boundary_facets, facet_counts, unique_edges

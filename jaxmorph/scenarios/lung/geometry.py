@@ -36,7 +36,7 @@ import numpy as np
 
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.mesh import Mesh, check_mesh, to_quadratic
-from jaxmorph.mesh.generators import _Grid
+from jaxmorph.mesh.structured import _Grid
 from jaxmorph.shell.mesh import ShellMesh, _merge, surface_from_map
 
 __all__ = ["CASES", "LungCase", "LungGeometry", "LungResolution", "RESOLUTIONS", "roi_mesh", "epithelium_mesh",
