@@ -1,8 +1,12 @@
-"""Solving for equilibrium: sparsity pattern and assembly, Newton with line search, the one
-continuation route (cold growth continuation or path-following from a nearby equilibrium),
-implicit differentiation, and the linear solvers behind one callback path."""
+"""Solving for equilibrium. The Newton loop is :mod:`~jaxmorph.solve.newton`; the one route to an
+equilibrium, continuation in growth with Newton as corrector, is :mod:`~jaxmorph.solve.continuation`
+and its Python entry :func:`solve` (:mod:`~jaxmorph.solve.driver`); implicit differentiation is
+:mod:`~jaxmorph.solve.implicit`. Every linear solve goes through :func:`~jaxmorph.solve.linsolve.linear_solve`:
+the sparsity pattern and backend registry (:mod:`~jaxmorph.solve.linear`), the host direct solvers
+(:mod:`~jaxmorph.solve.backends`), JAX conjugate gradients (:mod:`~jaxmorph.solve.krylov`)."""
 
-from jaxmorph.solve.continuation import Continuation, SolveResult, Start, StepRecord, solve
+from jaxmorph.solve.continuation import Continuation, Start
+from jaxmorph.solve.driver import SolveResult, StepRecord, solve
 from jaxmorph.solve.newton import NewtonOptions, newton
 
 __all__ = ["Continuation", "NewtonOptions", "SolveResult", "Start", "StepRecord", "newton", "solve"]

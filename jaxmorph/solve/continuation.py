@@ -13,29 +13,21 @@ A path is a :class:`Homotopy` ``s ∈ [0, 1] ↦ problem(s)``:
 predictor, Newton (:func:`jaxmorph.solve.newton.newton`) as corrector, the increment cut in half
 when Newton fails and doubled after an easy step. A warm path that cannot be followed falls back
 to the cold one, inside the same compiled loop. It is a ``lax.while_loop``: usable under
-``jit``/``vmap``, by :func:`solve` (the Python API and the CLI), by
+``jit``/``vmap``, by :func:`jaxmorph.solve.driver.solve` (the Python API and the CLI), by
 :func:`jaxmorph.solve.implicit.equilibrium` and by every forward model.
 """
 
 from __future__ import annotations
 
-import itertools
-import threading
-import time
-import warnings
-from dataclasses import dataclass, field, replace
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, Float
 
-from jaxmorph.errors import ConvergenceError
-import jaxmorph.solve.hostcall as hostcall
 from jaxmorph.solve.linsolve import held_solve, linear_solve
-from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions, newton
+from jaxmorph.solve.newton import CONVERGED, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
+from jaxmorph.solve.progress import emit
 
 #: outcomes of a continuation
 RUNNING, REACHED, STEP_TOO_SMALL, TOO_MANY_ATTEMPTS, TOO_MANY_FAILURES = -1, 0, 1, 2, 3
@@ -186,36 +178,13 @@ class Outcome(eqx.Module):
         return self.status == REACHED
 
 
-# -- progress reports from inside the compiled loop: a token (traced) picks the host-side sink
-_SINKS: dict[int, object] = {}
-_TOKENS = itertools.count(1)
-_SINKS_LOCK = threading.Lock()
-
-
-def _progress_target(args, rets, attrs) -> None:
-    rets[0][...] = 0
-    sink = _SINKS.get(int(args[0]))
-    if sink is not None:
-        sink(*(np.asarray(v).item() for v in args[1:]))
-
-
-hostcall.register("jaxmorph_progress", _progress_target)
-
-
-def _emit(token, *values):
-    """Report ``values`` to the sink of ``token`` (a custom call with a side effect, so that the
-    program stays cacheable); returns a zero that orders later work after the report."""
-    vals = [jnp.asarray(token, jnp.int64)] + [jnp.asarray(v) for v in values]
-    return hostcall.call("jaxmorph_progress", jax.ShapeDtypeStruct((), jnp.int64), *vals, has_side_effect=True)
-
-
 def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Continuation = Continuation(),
                  token=None, first_phase=0, fresh=False) -> Outcome:
     """Walk ``paths`` (a tuple of :class:`Homotopy`, tried in order: warm first, then cold) from
     the matching initial states ``u0s`` until one reaches ``s = 1``, starting with path
     ``first_phase`` (traced: 1 skips the warm path). Traceable.
 
-    With ``token`` (an int registered by :func:`solve`), each attempt is reported to the host.
+    With ``token`` (an int registered by :func:`jaxmorph.solve.progress.progress_sink`), each attempt is reported to the host.
     """
     A, n_it = policy.max_attempts, opts.max_iter
     n_phase = len(paths)
@@ -248,7 +217,7 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
                                          jnp.where(failures >= policy.max_failures, TOO_MANY_FAILURES,
                                                    jnp.where(k + 1 >= A, TOO_MANY_ATTEMPTS, RUNNING))))
             if token is not None:
-                _emit(token, c["phase"], s_try, info["status"], info["iterations"])
+                emit(token, c["phase"], s_try, info["status"], info["iterations"])
             return dict(c, u=jnp.where(ok, u_try, c["u"]), s=s_new, ds=ds_new, status=status, attempts=k + 1,
                         failures=failures, last_ok=ok,
                         iterations=c["iterations"] + info["iterations"],
@@ -263,7 +232,7 @@ def continuation(paths, u0s, opts: NewtonOptions = NewtonOptions(), policy: Cont
 
     started = jnp.zeros((), int)
     if token is not None:  # execution starts: the host notes the time (compilation is over)
-        started = _emit(token, -1, 0.0, -1, 0)
+        started = emit(token, -1, 0.0, -1, 0)
     c = dict(u=u_init, s=jnp.zeros(()), ds=jnp.ones(()), status=jnp.full((), RUNNING),
              attempts=started, iterations=jnp.zeros((), int), energy=jnp.full((), jnp.nan),
              failures=jnp.zeros((), int), last_ok=jnp.zeros((), bool),
@@ -314,131 +283,3 @@ def _first_phase(start: Start | None):
 
 def _fresh(start: Start | None):
     return False if start is None else start.fresh
-
-
-@eqx.filter_jit
-def _solve_jit(problem, start, opts, policy, token):
-    paths, u0s = paths_for(problem, start)
-    out = continuation(paths, u0s, opts, policy, token, _first_phase(start), _fresh(start))
-    return out, problem.full_displacement(out.u, jnp.where(out.converged, 1.0, out.s))
-
-
-# ---------------------------------------------------------------------------------------------
-# the Python API
-# ---------------------------------------------------------------------------------------------
-@dataclass
-class StepRecord:
-    """One Newton solve of a continuation: target ``t`` (path parameter), phase, outcome."""
-
-    t: float
-    status: int
-    iterations: int
-    residuals: list
-    seconds: float
-    phase: str = "cold"
-
-
-@dataclass
-class SolveResult:
-    """Outcome of :func:`solve`: the free DOFs, per-step Newton histories and timings."""
-
-    u_free: np.ndarray
-    u: np.ndarray  # (N, dim) nodal displacements
-    converged: bool
-    energy: float
-    steps: list = field(default_factory=list)  # accepted and rejected StepRecords
-    compile_seconds: float = 0.0
-    solve_seconds: float = 0.0
-    warm: bool = False
-    self_intersections: int = 0  # pairs of intersecting boundary facets of the deformed body
-
-    @property
-    def iterations(self) -> int:
-        """Newton iterations over all attempts (rejected continuation steps included)."""
-        return int(sum(s.iterations for s in self.steps))
-
-    @property
-    def accepted(self) -> list:
-        return [s for s in self.steps if s.status == CONVERGED]
-
-    def residual_history(self) -> list:
-        """Residual norms of the last (t = 1) Newton solve."""
-        return self.accepted[-1].residuals if self.accepted else []
-
-    def summary(self) -> dict:
-        return dict(converged=self.converged, energy=self.energy, iterations=self.iterations,
-                    continuation_steps=len(self.accepted), rejected_steps=len(self.steps) - len(self.accepted),
-                    compile_seconds=self.compile_seconds, solve_seconds=self.solve_seconds, warm=self.warm,
-                    self_intersections=self.self_intersections,
-                    steps=[vars(s) for s in self.steps])
-
-
-def policy_from(policy: Continuation | None = None, **overrides) -> Continuation:
-    """``policy`` (default :class:`Continuation`) with the non-None ``overrides`` applied."""
-    policy = policy or Continuation()
-    kw = {k: v for k, v in overrides.items() if v is not None}
-    return replace(policy, **kw) if kw else policy
-
-
-def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptions(),
-          policy: Continuation | None = None, *, steps: int | None = None, predictor: bool | None = None,
-          min_dt: float | None = None, max_attempts: int | None = None, progress=None) -> SolveResult:
-    """Equilibrium of ``problem`` at full growth (see :func:`continuation`).
-
-    ``start``: a nearby equilibrium (:class:`Start`) to path-follow from; the cold continuation
-    is the fallback. ``steps``, ``predictor``, ``min_dt``, ``max_attempts`` override fields of
-    ``policy``. ``progress(StepRecord)`` is called after each Newton solve as it happens.
-    Raises ConvergenceError (with the diagnostics in ``.result``) if t = 1 cannot be reached.
-    """
-    policy = policy_from(policy, steps=steps, predictor=predictor, min_step=min_dt, max_attempts=max_attempts)
-    marks: list[float] = []
-    tic = time.perf_counter()
-
-    def sink(*values):
-        marks.append(time.perf_counter())
-        phase, t, status, iterations = values
-        if progress is not None and phase >= 0:
-            progress(StepRecord(t=float(t), status=int(status), iterations=int(iterations), residuals=[],
-                                seconds=marks[-1] - marks[-2], phase="warm" if phase == 0 else "cold"))
-
-    token = next(_TOKENS)
-    with _SINKS_LOCK:
-        _SINKS[token] = sink
-    try:
-        out, u_full = _solve_jit(problem, start, opts, policy, jnp.asarray(token))
-        out = jax.device_get(out)
-        u_full = np.asarray(u_full)
-    finally:
-        with _SINKS_LOCK:
-            _SINKS.pop(token, None)
-    toc = time.perf_counter()
-    n = int(out.attempts)
-    # marks: the start of execution (after tracing and compilation), then the end of each attempt
-    stamps = marks if len(marks) == n + 1 else [tic] * (n + 1)
-    steps = []
-    for k in range(n):
-        it = int(out.record_iterations[k])
-        sec = stamps[k + 1] - stamps[k] if k + 1 < len(stamps) else float("nan")
-        steps.append(StepRecord(t=float(out.record_s[k]), status=int(out.record_status[k]), iterations=it,
-                                residuals=[float(x) for x in out.record_residuals[k][: it + 1]], seconds=sec,
-                                phase="warm" if int(out.record_phase[k]) == 0 else "cold"))
-    result = SolveResult(u_free=np.asarray(out.u), u=u_full, converged=bool(out.status == REACHED),
-                         energy=float(out.energy), steps=steps, warm=bool(out.warm),
-                         compile_seconds=stamps[0] - tic, solve_seconds=toc - tic)
-    if result.converged:
-        result.self_intersections = problem.self_intersections(u_full)
-        if result.self_intersections:
-            from jaxmorph.mesh.intersection import SelfIntersectionWarning
-
-            warnings.warn(SelfIntersectionWarning(
-                f"the equilibrium passes through itself: {result.self_intersections} pairs of boundary facets of "
-                f"the deformed body intersect (the model has no contact): treat this state as unphysical"),
-                stacklevel=2)
-    if not result.converged:
-        last = steps[-1]
-        raise ConvergenceError(
-            f"Newton solve did not converge: {OUTCOME_TEXT.get(int(out.status), out.status)}, reached t = "
-            f"{float(out.s):.4g} of 1 after {n} attempts; last attempt at t = {last.t:.4g}: "
-            f"{STATUS_TEXT.get(last.status, last.status)} after {last.iterations} iterations, residual history "
-            f"{[f'{r:.2e}' for r in last.residuals[-6:]]}", result)
-    return result
