@@ -1,4 +1,7 @@
-"""Meshes: the Mesh pytree, structured generators, quality checks and I/O."""
+"""Meshes: the :class:`Mesh` pytree (``mesh``), structured generators (``generators`` on
+``structured``), topology and quality checks, mesh files (``io``), and mesh geometry of deformed
+surfaces: triangle–triangle intersection (``tritri``), shell and solid self-intersection
+(``intersection``, ``overlap``)."""
 
 from jaxmorph.mesh.mesh import CELL_TYPES, Mesh
 from jaxmorph.mesh.generators import (
