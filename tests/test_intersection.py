@@ -1,4 +1,4 @@
-"""Self-intersection detection of deformed shells (jaxmorph.metrics.intersection).
+"""Self-intersection detection of deformed shells (jaxmorph.mesh.intersection).
 
 Narrow phase against independent brute-force tests, broad phase against O(n²), reference shells
 (nothing), interpenetrating states built by hand (the right kind), mirror planes, the warning, and
