@@ -277,9 +277,11 @@ def paths_for(problem: EnergyProblem, start: Start | None = None):
     return (warm, cold), (jnp.asarray(start.u, jnp.float64), zero)
 
 
-def _first_phase(start: Start | None):
-    return 0 if start is None else jnp.where(start.active, 0, 1)
-
-
-def _fresh(start: Start | None):
-    return False if start is None else start.fresh
+def walk(problem: EnergyProblem, start: Start | None, opts: NewtonOptions, policy: Continuation,
+         token=None) -> Outcome:
+    """:func:`continuation` to full growth of ``problem``: the warm path from ``start`` (when it is
+    active), then the cold path (:func:`paths_for`); ``token`` as in :func:`continuation`."""
+    paths, u0s = paths_for(problem, start)
+    first_phase = 0 if start is None else jnp.where(start.active, 0, 1)
+    fresh = False if start is None else start.fresh
+    return continuation(paths, u0s, opts, policy, token, first_phase, fresh)

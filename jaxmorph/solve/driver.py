@@ -15,16 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.errors import ConvergenceError
-from jaxmorph.solve.continuation import (
-    OUTCOME_TEXT,
-    REACHED,
-    Continuation,
-    Start,
-    _first_phase,
-    _fresh,
-    continuation,
-    paths_for,
-)
+from jaxmorph.solve.continuation import OUTCOME_TEXT, REACHED, Continuation, Start, walk
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions
 from jaxmorph.solve.progress import progress_sink
 
@@ -33,8 +24,7 @@ __all__ = ["SolveResult", "StepRecord", "policy_from", "solve"]
 
 @eqx.filter_jit
 def _solve_jit(problem, start, opts, policy, token):
-    paths, u0s = paths_for(problem, start)
-    out = continuation(paths, u0s, opts, policy, token, _first_phase(start), _fresh(start))
+    out = walk(problem, start, opts, policy, token)
     return out, problem.full_displacement(out.u, jnp.where(out.converged, 1.0, out.s))
 
 

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph.solve.continuation import Continuation, Start, _first_phase, _fresh, continuation, paths_for
+from jaxmorph.solve.continuation import Continuation, Start, walk
 from jaxmorph.solve.linsolve import symmetric_solve
 from jaxmorph.solve.newton import NewtonOptions
 
@@ -44,8 +44,7 @@ class EquilibriumStatus(eqx.Module):
 @eqx.filter_custom_jvp
 def _equilibrium(problem, start, *, opts, policy):
     start = None if start is None else jax.lax.stop_gradient(start)
-    paths, u0s = paths_for(problem, start)
-    out = continuation(paths, u0s, opts, policy, first_phase=_first_phase(start), fresh=_fresh(start))
+    out = walk(problem, start, opts, policy)
     t = jnp.where(out.warm, 1.0, out.s)
     return out.u, EquilibriumStatus(converged=out.converged, warm=out.warm, iterations=out.iterations,
                                     attempts=out.attempts, t_reached=t)
