@@ -1,4 +1,7 @@
-"""Meshes: the Mesh pytree, structured generators, quality checks and I/O."""
+"""Meshes: the :class:`Mesh` pytree (``mesh``), structured generators (``generators`` on
+``structured``), topology and quality checks, mesh files (``io``), and mesh geometry of deformed
+surfaces: triangle–triangle intersection (``tritri``), shell and solid self-intersection
+(``intersection``, ``overlap``)."""
 
 from jaxmorph.mesh.mesh import CELL_TYPES, Mesh
 from jaxmorph.mesh.generators import (
@@ -8,10 +11,10 @@ from jaxmorph.mesh.generators import (
     cylinder,
     quarter_cylinder,
     rectangle,
-    to_quadratic,
     tube,
     unit_square,
 )
+from jaxmorph.mesh.structured import to_quadratic
 from jaxmorph.mesh.quality import cell_quality, check_mesh, merge_coincident_nodes, orient_cells
 from jaxmorph.mesh.io import read_mesh, write_mesh
 from jaxmorph.mesh.topology import boundary_facets, facet_counts, unique_edges
