@@ -545,7 +545,7 @@ def test_stomach2d_resume_recomputes_a_corrupt_result(tmp_path, monkeypatch, kin
 
     monkeypatch.setattr(s2, "run_case", fake_case)
     monkeypatch.setattr("jaxmorph.io.write_solution", lambda *a, **k: None)
-    monkeypatch.setattr("jaxmorph.io.fields.solution_fields", lambda p, u: {"first_principal_stress": np.zeros(1)})
+    monkeypatch.setattr("jaxmorph.fields.solution_fields", lambda p, u: {"first_principal_stress": np.zeros(1)})
     recs = s2.run_study("lambda", params, out_dir=tmp_path, plot=False, progress=notes.append, resume=True,
                         model=model)
     assert calls == [c.name for c in cases] and len(recs) == 3

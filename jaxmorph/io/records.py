@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import platform
@@ -88,14 +89,20 @@ def atomic_write_json(path, obj) -> Path:
     return atomic_write_text(path, to_json(obj) + "\n")
 
 
+def _version(package: str) -> str:
+    # the installed distribution's version, not the package (io must import nothing above it)
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - run from a bare checkout
+        return "unknown"
+
+
 def environment() -> dict:
     """Versions of the interpreter and the numerical stack, and the machine."""
     import jax
     import scipy
 
-    import jaxmorph
-
-    out = dict(jaxmorph=jaxmorph.__version__, python=sys.version.split()[0], jax=jax.__version__,
+    out = dict(jaxmorph=_version("jaxmorph"), python=sys.version.split()[0], jax=jax.__version__,
                numpy=np.__version__, scipy=scipy.__version__, platform=platform.platform(),
                machine=platform.machine(), cpu_count=os.cpu_count(),
                devices=[str(d) for d in jax.devices()])

@@ -4,21 +4,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jaxmorph.io.atomic import atomic_path
-
 import meshio
 import numpy as np
 
-from jaxmorph.io.fields import solution_fields
+from jaxmorph.io.atomic import atomic_path
 
 MESHIO_TYPES = {"tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10": "tetra10"}
 
 
-def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
-                   point_data: dict | None = None) -> Path:
+def write_solution(path, mesh, u, cell_data: dict | None = None, point_data: dict | None = None) -> Path:
     """Write the reference mesh with ``displacement`` (3 components, ParaView's warp-by-vector),
-    region ids, facet sets as 0/1 node flags ``facet:<name>`` and, given ``problem``, stress,
-    first principal stress, J and det G.
+    region ids, facet sets as 0/1 node flags ``facet:<name>`` and the given cell and point data
+    (plain arrays: (E, ...) and (N, ...); the stresses of a solution come from
+    :func:`jaxmorph.fields.solution_fields`, see :func:`jaxmorph.fields.vtu_cell_data`).
 
     ``path`` ends in .vtu or .xdmf. Units (``mesh.units``, stress in the moduli's unit) are stored
     as field data names ``units:length``.
@@ -40,10 +38,6 @@ def write_solution(path, mesh, u, problem=None, cell_data: dict | None = None,
         flag = np.zeros(mesh.n_cells, dtype=np.int64)
         flag[np.asarray(cells)] = 1
         cdata[f"region:{name}"] = flag
-    if problem is not None:
-        f = solution_fields(problem, u)
-        cdata.update(cauchy_stress=f["cauchy_stress"], first_principal_stress=f["first_principal_stress"],
-                     J=f["J"], det_G=f["det_G"])
     cdata.update(cell_data or {})
     m = meshio.Mesh(pts, [(MESHIO_TYPES[mesh.cell_type], mesh.cells)], point_data=pdata,
                     cell_data={k: [np.asarray(v)] for k, v in cdata.items()},

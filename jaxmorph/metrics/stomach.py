@@ -23,7 +23,8 @@ Measures
       station (the left/right endoderm and mesoderm widths of Davis et al. 2017), and the
       left/right ``width ratios``.
     * ``volume_ratio``: deformed / reference volume (area in plane strain), total and per region.
-    * ``max_principal_stress``: the largest cell-mean first principal Cauchy stress.
+    * ``max_principal_stress``: the largest cell-mean first principal Cauchy stress
+      (:func:`jaxmorph.fields.max_principal_stress`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ import numpy as np
 
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import MeshError
+from jaxmorph.fields import cell_principal_stresses, max_principal_stress
 from jaxmorph.mesh import Mesh
 
 __all__ = [
@@ -90,33 +92,6 @@ def face_tilt(Pf):
     c = Pf - jnp.mean(Pf, axis=0)
     slope = jnp.sum(c[:, 0] * c[:, 1]) / jnp.sum(c[:, 0] ** 2)
     return jnp.arctan(-slope)
-
-
-def cell_principal_stresses(problem, x):
-    """Cell-mean principal Cauchy stresses (E, 3), descending, as a JAX function of ``x`` (N, dim)."""
-    from jaxmorph.solid import deformation_gradient
-
-    u = jnp.asarray(x) - problem.points
-    _, Ginv, detG = problem.growth.at(1.0)
-    ue = u[problem.cells]
-
-    def one(ue, dNdX, wdet, mat, Gi, dG):
-        F = deformation_gradient(ue, dNdX)
-        sig = jax.vmap(mat.cauchy)(F, Gi, dG)
-        w = wdet / jnp.sum(wdet)
-        s = jnp.einsum("q,qij->ij", w, sig)
-        return jnp.linalg.eigvalsh(0.5 * (s + s.T))[::-1]
-
-    return jax.vmap(one)(ue, problem.dNdX, problem.wdet, problem.material, Ginv, detG)
-
-
-def max_principal_stress(problem, x, softness: float | None = None):
-    """The largest first principal stress over the cells (moduli's unit). With ``softness`` (in
-    stress units) a smooth maximum ``s·logsumexp(σ1/s)`` (differentiable everywhere)."""
-    s1 = cell_principal_stresses(problem, x)[:, 0]
-    if softness is None:
-        return jnp.max(s1)
-    return softness * jax.scipy.special.logsumexp(s1 / softness)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -380,8 +380,8 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
     ``<study>/<case>/{<case>.vtu, <case>.png, result.json}``, the study figure
     ``<study>/<study>.png`` (the cases side by side, one colour scale) and
     ``<study>/summary.{json,csv}``, each atomically as it finishes."""
+    from jaxmorph.fields import solution_fields, vtu_cell_data
     from jaxmorph.io import atomic_write_json, prepare_output_dir, read_json_record, write_solution
-    from jaxmorph.io.fields import solution_fields
 
     if study == "all":
         return [r for s in STUDIES for r in run_study(s, params, out_dir, plot, progress, resume, model, opts)]
@@ -416,9 +416,10 @@ def run_study(study: str, params: Stomach2DParams = Stomach2DParams(), out_dir=N
         rec, p, res = run_case(case, model, progress, opts)
         rec["study"] = study
         rec["params"] = params.to_dict()
-        s1 = solution_fields(p, res.u)["first_principal_stress"]
+        fields = solution_fields(p, res.u)
+        s1 = fields["first_principal_stress"]
         if d is not None:
-            write_solution(d / f"{case.name}.vtu", model.mesh, res.u, p)
+            write_solution(d / f"{case.name}.vtu", model.mesh, res.u, cell_data=vtu_cell_data(fields))
             if plot:
                 try:
                     from jaxmorph.plot import plot_section

@@ -350,7 +350,7 @@ def _fmt_lam(lam) -> str:
 def evaluate(model: Stomach3DModel, scenario: Scenario, problem, result, seconds: float) -> dict:
     x = model.mesh.points + result.u
     m = model.metrics.evaluate(x, problem)
-    from jaxmorph.io.fields import solution_fields
+    from jaxmorph.fields import solution_fields
 
     fields = solution_fields(problem, result.u)
     cls = bending_class(m["bending_angle_deg"])
@@ -427,19 +427,20 @@ def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3DMod
 
 
 def write_outputs(model, scenario, problem, result, rec, out_dir: Path, plot=True, say=print) -> dict:
+    from jaxmorph.fields import solution_fields, vtu_cell_data
     from jaxmorph.io import atomic_write_json, write_solution
 
     d = out_dir / scenario.name
     d.mkdir(parents=True, exist_ok=True)
     files = {}
-    vtu = write_solution(d / f"{scenario.name}.vtu", model.mesh, result.u, problem)
+    fields = solution_fields(problem, result.u)
+    vtu = write_solution(d / f"{scenario.name}.vtu", model.mesh, result.u, cell_data=vtu_cell_data(fields))
     files["vtu"] = str(vtu)
     if plot:
         try:
             from jaxmorph.plot import plot_tube
-            from jaxmorph.io.fields import solution_fields
 
-            s1 = solution_fields(problem, result.u)["first_principal_stress"]
+            s1 = fields["first_principal_stress"]
             title = (f"{scenario.name}: left (λR, λh, λz) = {_fmt_lam(scenario.lambdas)}, "
                      f"bending {rec['bending_angle_deg']:+.1f}°, L/R endoderm {rec['width_ratios']['endoderm']:.2f}")
             png = plot_tube(model.mesh, result.u, s1, d / f"{scenario.name}.png", title=title,
