@@ -33,7 +33,7 @@ def main():
     from inverse.params import StretchParams
     from inverse.targets import Target
     from jaxmorph.io import atomic_write_json, environment
-    from jaxmorph.scenarios.stomach3d import Stomach3DParams
+    from jaxmorph.scenarios.stomach import Stomach3DParams
 
     out = dict(environment=environment())
     lam_true = np.array([1 / 1.2, 1.0, 1.2])

@@ -57,7 +57,7 @@ def _median_time(f, repeat=5):
 
 def _model(resolution, names=("lR", "lh", "lz")):
     from inverse.models import make_model
-    from jaxmorph.scenarios.stomach3d import Stomach3DParams
+    from jaxmorph.scenarios.stomach import Stomach3DParams
 
     return make_model("stomach3d", names=names, params=Stomach3DParams(resolution=resolution))
 

@@ -31,12 +31,13 @@ from common import rss_mib  # noqa: E402
 
 
 def convergence(levels=("level1", "level2", "level3"), scenario="fig4.22") -> dict:
-    from jaxmorph.scenarios import stomach3d as s3
+    from jaxmorph.scenarios import stomach
+    from jaxmorph.scenarios.stomach import run3d as s3
 
     rows = []
     for lev in levels:
         t0 = time.perf_counter()
-        model = s3.Stomach3DModel(s3.Stomach3DParams(resolution=lev))
+        model = stomach.Stomach3DModel(stomach.Stomach3DParams(resolution=lev))
         setup = time.perf_counter() - t0
         r = s3.run_scenario(scenario, model, progress=print)
         res = model.params.mesh_resolution()
@@ -70,11 +71,12 @@ def convergence(levels=("level1", "level2", "level3"), scenario="fig4.22") -> di
 
 
 def scenarios(resolution="medium") -> dict:
-    from jaxmorph.scenarios import stomach3d as s3
+    from jaxmorph.scenarios import stomach
+    from jaxmorph.scenarios.stomach import run3d as s3
 
-    params = s3.Stomach3DParams(resolution=resolution)
+    params = stomach.Stomach3DParams(resolution=resolution)
     t0 = time.perf_counter()
-    recs = s3.run_many(list(s3.SCENARIOS), params, out_dir=None, progress=print)
+    recs = s3.run_many(list(stomach.SCENARIOS), params, out_dir=None, progress=print)
     total = time.perf_counter() - t0
     print(s3.format_table(recs), flush=True)
     return dict(resolution=resolution, params=params.to_dict(), total_seconds=total, peak_rss_mib=rss_mib(),
@@ -82,15 +84,16 @@ def scenarios(resolution="medium") -> dict:
 
 
 def stomach2d(resolution="medium") -> dict:
-    from jaxmorph.scenarios import stomach2d as s2
+    from jaxmorph.scenarios import stomach
+    from jaxmorph.scenarios.stomach import run2d as s2
 
-    params = s2.Stomach2DParams(resolution=resolution)
-    model = s2.Stomach2DModel(params)
+    params = stomach.Stomach2DParams(resolution=resolution)
+    model = stomach.Stomach2DModel(params)
     recs = []
-    for st in s2.STUDIES:
+    for st in stomach.STUDIES:
         recs += s2.run_study(st, params, model=model, plot=False, progress=None)
     print(s2.format_table(recs), flush=True)
-    return dict(resolution=resolution, params=params.to_dict(), table=s2._rows(recs))
+    return dict(resolution=resolution, params=params.to_dict(), table=s2.summary_rows(recs))
 
 
 def main(argv=None) -> int:

@@ -11,7 +11,7 @@ from jaxmorph.cli import finite, integer, positive, start_run
 def _check_model_args(args) -> None:
     """The model's own arguments, checked before anything is built (ParameterError)."""
     if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach3d import Stomach3DParams
+        from jaxmorph.scenarios.stomach import Stomach3DParams
 
         Stomach3DParams(resolution=args.resolution).mesh_resolution()
 
@@ -27,7 +27,7 @@ def _model(args, names):
 
     kw = {}
     if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach3d import Stomach3DParams
+        from jaxmorph.scenarios.stomach import Stomach3DParams
 
         kw["params"] = Stomach3DParams(resolution=args.resolution)
     return make_model(args.model, names=names, **kw)
@@ -164,7 +164,7 @@ def cmd_sensitivity(args) -> int:
     from inverse.sensitivity import sensitivity_matrix
     from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
-    from jaxmorph.scenarios.stomach3d import resolve_scenario
+    from jaxmorph.scenarios.stomach import resolve_scenario
 
     sc = resolve_scenario(args.scenario)
     if not 0 <= args.fd_column < 3:
@@ -219,7 +219,7 @@ def cmd_sweep(args) -> int:
     start_run(args)
     kw = {}
     if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach3d import Stomach3DParams
+        from jaxmorph.scenarios.stomach import Stomach3DParams
 
         kw["params"] = Stomach3DParams(resolution=args.resolution)
     spec = ModelSpec.of(args.model, names, **kw)

@@ -165,13 +165,13 @@ class Bilayer2D(ForwardModel):
 
 
 class Stomach3DForward(ForwardModel):
-    """The 3D stomach tube of :mod:`jaxmorph.scenarios.stomach3d` with the LEFT side's stretch
+    """The 3D stomach tube of :mod:`jaxmorph.scenarios.stomach` with the LEFT side's stretch
     ratios as parameters (``names`` ⊂ lR, lh, lz; the others 1). Metrics: bending angle (rad),
     endoderm and mesoderm left/right width ratios, volume ratio."""
 
     def __init__(self, names=PARAM_NAMES, params=None, opts: NewtonOptions = NewtonOptions(),
                  policy: Continuation = Continuation()):
-        from jaxmorph.scenarios.stomach3d import LEFT_REGIONS, Stomach3DModel, Stomach3DParams
+        from jaxmorph.scenarios.stomach import LEFT_REGIONS, Stomach3DModel, Stomach3DParams
 
         self.param_names = canonical_names(names)
         self.model = Stomach3DModel(params or Stomach3DParams())

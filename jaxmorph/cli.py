@@ -218,7 +218,8 @@ def _cmd_verify(args) -> int:
 
 def _cmd_stomach3d(args) -> int:
     """Thesis section 4.3: the 3D half tube under the thirteen growth hypotheses (or a user triple)."""
-    from jaxmorph.scenarios import stomach3d as s3
+    from jaxmorph.scenarios import stomach as s3
+    from jaxmorph.scenarios.stomach import run3d
 
     try:
         if args.lambdas is not None:
@@ -229,30 +230,31 @@ def _cmd_stomach3d(args) -> int:
             scenarios = [s3.resolve_scenario(name) for name in args.scenario.split(",")]
         params = s3.Stomach3DParams(resolution=args.resolution, frames=args.frames, nu=args.nu,
                                     material=args.material)
-        s3.validate_params(params)
+        s3.validate_params3d(params)
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
     start_run(args)
     print(f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
           f"writing to {out}")
-    records = s3.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
+    records = run3d.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
     print()
-    print(s3.format_table(records))
+    print(run3d.format_table(records))
     print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
     return 1 if any(not r.get("converged") for r in records) else 0
 
 
 def _cmd_stomach2d(args) -> int:
     """Thesis section 4.2: the plane-strain section studies."""
-    from jaxmorph.scenarios import stomach2d as s2
+    from jaxmorph.scenarios import stomach as s2
+    from jaxmorph.scenarios.stomach import run2d
 
     try:
         studies = list(s2.STUDIES) if args.study == "all" else [args.study]
         for st in studies:
             s2.resolve_study(st)
         params = s2.Stomach2DParams(resolution=args.resolution, nu=args.nu)
-        s2.validate_params(params)
+        s2.validate_params2d(params)
         prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
@@ -260,9 +262,9 @@ def _cmd_stomach2d(args) -> int:
     model = s2.Stomach2DModel(params)
     records = []
     for st in studies:
-        records += s2.run_study(st, params, out_dir=args.out, plot=not args.no_plot, resume=args.resume, model=model)
+        records += run2d.run_study(st, params, out_dir=args.out, plot=not args.no_plot, resume=args.resume, model=model)
     print()
-    print(s2.format_table(records))
+    print(run2d.format_table(records))
     print(f"\nresults under {Path(args.out)} (per study: summary.json, summary.csv, <study>.png)")
     return 0
 

@@ -27,8 +27,9 @@ from jaxmorph.errors import ConvergenceError, ParameterError
 from jaxmorph.io import atomic_write_json, atomic_write_text, read_json_record
 from jaxmorph.io.atomic import atomic_path, is_temporary, temporary_name
 from jaxmorph.io.parse import parse_number
-from jaxmorph.scenarios import stomach2d as s2
-from jaxmorph.scenarios import stomach3d as s3
+from jaxmorph.scenarios import stomach
+from jaxmorph.scenarios.stomach import run2d as s2
+from jaxmorph.scenarios.stomach import run3d as s3
 from jaxmorph.scenarios.lung import run as lr
 from jaxmorph.scenarios.lung.model import LungParams
 
@@ -54,8 +55,8 @@ def _quiet_and_cheap(monkeypatch, tmp_path):
 def no_work(monkeypatch):
     """Anything expensive fails the test: the refusal must come first."""
     monkeypatch.setattr(s3, "Stomach3DModel", _fail("the 3D model was built"))
-    monkeypatch.setattr(s3, "build_mesh", _fail("the 3D mesh was built"))
-    monkeypatch.setattr(s2, "Stomach2DModel", _fail("the 2D model was built"))
+    monkeypatch.setattr("jaxmorph.scenarios.stomach.model.tube_mesh", _fail("the 3D mesh was built"))
+    monkeypatch.setattr(stomach, "Stomach2DModel", _fail("the 2D model was built"))
     monkeypatch.setattr(lr, "flux_on_shell", _fail("the lung transport was solved"))
     monkeypatch.setattr(lr, "LungModel", _fail("the lung shell was built"))
     monkeypatch.setattr(inverse.cli, "_model", _fail("the inverse model was built"))
@@ -240,7 +241,7 @@ def test_lambdas_payloads_are_refused_at_once_and_never_run(tmp_path):
                  "[x for x in ()],1,1", "().__class__,1,1", "1" * 10000 + ",1,1"):
         t0 = time.perf_counter()
         with pytest.raises(ParameterError, match="--lambdas"):
-            s3.parse_lambdas(text)
+            stomach.parse_lambdas(text)
         assert time.perf_counter() - t0 < 1.0, text[:40]
     assert not marker.exists()
 
@@ -436,13 +437,13 @@ def test_api_runners_check_params_and_out_dir_before_building(tmp_path, monkeypa
     f = tmp_path / "a_file"
     f.write_text("x")
     with pytest.raises(ParameterError, match="nu = 0.5"):
-        s3.run_many(["fig4.22"], s3.Stomach3DParams(nu=0.5), out_dir=tmp_path / "o", progress=None)
+        s3.run_many(["fig4.22"], stomach.Stomach3DParams(nu=0.5), out_dir=tmp_path / "o", progress=None)
     with pytest.raises(ParameterError, match=f"{f}.*not a folder"):
-        s3.run_many(["fig4.22"], s3.Stomach3DParams(), out_dir=f, progress=None)
+        s3.run_many(["fig4.22"], stomach.Stomach3DParams(), out_dir=f, progress=None)
     with pytest.raises(ParameterError, match="E_liver"):
-        s2.run_study("lambda", s2.Stomach2DParams(E_liver=-1.0), out_dir=tmp_path / "o2", progress=None)
+        s2.run_study("lambda", stomach.Stomach2DParams(E_liver=-1.0), out_dir=tmp_path / "o2", progress=None)
     with pytest.raises(ParameterError, match=f"{f}.*not a folder"):
-        s2.run_study("lambda", s2.Stomach2DParams(), out_dir=f, progress=None)
+        s2.run_study("lambda", stomach.Stomach2DParams(), out_dir=f, progress=None)
     with pytest.raises(ParameterError, match=f"{f}.*not a folder"):
         lr.run_many([LungParams()], f, say=lambda s: None)
     monkeypatch.undo()
@@ -489,8 +490,8 @@ def _s3_record(sc, params):
 
 @pytest.mark.parametrize("kind", ["truncated", "empty", "not-a-dict", "missing-key", "not-utf8", "wrong-type"])
 def test_stomach3d_resume_recomputes_a_corrupt_result(tmp_path, kind):
-    params = s3.Stomach3DParams()
-    sc = s3.SCENARIOS["fig4.22"]
+    params = stomach.Stomach3DParams()
+    sc = stomach.SCENARIOS["fig4.22"]
     good = _s3_record(sc, params)
     (tmp_path / sc.name).mkdir()
     (tmp_path / sc.name / "result.json").write_bytes(_corruptions(good, "bending_angle_deg")[kind])
@@ -525,10 +526,10 @@ def _s2_record(case, params, n):
 
 @pytest.mark.parametrize("kind", ["truncated", "not-a-dict", "missing-key", "not-utf8", "bad-u"])
 def test_stomach2d_resume_recomputes_a_corrupt_result(tmp_path, monkeypatch, kind):
-    params = s2.Stomach2DParams()
+    params = stomach.Stomach2DParams()
     n = 10
     model = SimpleNamespace(mesh=SimpleNamespace(n_points=n, dim=2, cell_type="tri6"), align_nodes=None)
-    cases = s2.resolve_study("lambda")
+    cases = stomach.resolve_study("lambda")
     good = _s2_record(cases[0], params, n)
     bad = _corruptions(good, "turning_angle_deg")
     bad["bad-u"] = json.dumps(dict(good, u=[[0.0, 0.0]])).encode()
@@ -544,8 +545,8 @@ def test_stomach2d_resume_recomputes_a_corrupt_result(tmp_path, monkeypatch, kin
         return rec, None, SimpleNamespace(u=np.zeros((n, 2)), summary=lambda: {})
 
     monkeypatch.setattr(s2, "run_case", fake_case)
-    monkeypatch.setattr("jaxmorph.io.write_solution", lambda *a, **k: None)
-    monkeypatch.setattr("jaxmorph.fields.solution_fields", lambda p, u: {"first_principal_stress": np.zeros(1)})
+    monkeypatch.setattr(s2, "write_solution", lambda *a, **k: None)
+    monkeypatch.setattr(s2, "solution_fields", lambda p, u: {"first_principal_stress": np.zeros(1)})
     recs = s2.run_study("lambda", params, out_dir=tmp_path, plot=False, progress=notes.append, resume=True,
                         model=model)
     assert calls == [c.name for c in cases] and len(recs) == 3

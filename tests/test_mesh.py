@@ -28,6 +28,7 @@ from jaxmorph.mesh import (
     unit_square,
     write_mesh,
 )
+from jaxmorph.scenarios.stomach.geometry import split_left_right
 
 
 def volume(mesh, degree=None):
@@ -221,8 +222,8 @@ def test_annulus_area_layers_and_halves():
     exact = np.pi * ((r0 + 0.8) ** 2 - r0 ** 2)
     err = {}
     for ct in ("tri3", "tri6"):
-        m = annulus(r0, th, n_theta=24, n_per_layer=[2, 3], cell_type=ct,
-                    layer_names=["inner_layer", "outer_layer"], split_left_right=True)
+        m = split_left_right(annulus(r0, th, n_theta=24, n_per_layer=[2, 3], cell_type=ct,
+                                     layer_names=["inner_layer", "outer_layer"]))
         assert_positive(m)
         g = element_geometry(m)
         cellvol = g.wdet.sum(axis=1)
@@ -260,8 +261,8 @@ def test_annulus_arc(cell_type):
 
 @pytest.mark.parametrize("cell_type", ["tet4", "tet10"])
 def test_tube(cell_type):
-    m = tube(1.0, [0.2, 0.3], length=2.0, n_theta=12, n_per_layer=[1, 2], n_axial=2,
-             cell_type=cell_type, split_left_right=True)
+    m = split_left_right(tube(1.0, [0.2, 0.3], length=2.0, n_theta=12, n_per_layer=[1, 2], n_axial=2,
+                              cell_type=cell_type))
     assert_positive(m)
     assert set(m.regions) == {"layer0", "layer1", "layer0_left", "layer0_right", "layer1_left",
                               "layer1_right"}
@@ -294,7 +295,7 @@ def test_generator_argument_errors():
 # named sets
 # ------------------------------------------------------------------------------------------
 def test_unknown_names_raise_region_error():
-    m = annulus(1.0, [0.5], 8, 1, split_left_right=True)
+    m = split_left_right(annulus(1.0, [0.5], 8, 1))
     assert len(m.region("all")) == m.n_cells
     with pytest.raises(RegionError, match="layer0"):
         m.region("nope")
@@ -411,10 +412,9 @@ def assert_same(a, b):
 @pytest.mark.parametrize("kind", ["tri6", "tet10"])
 def test_io_round_trip(tmp_path, ext, kind):
     if kind == "tri6":
-        m = annulus(1.0, [0.2, 0.3], 12, [1, 2], theta_range=(0.1, 2.0), cell_type="tri6",
-                    split_left_right=True)
+        m = split_left_right(annulus(1.0, [0.2, 0.3], 12, [1, 2], theta_range=(0.1, 2.0), cell_type="tri6"))
     else:
-        m = tube(1.0, [0.2, 0.3], 1.0, 8, [1, 1], 2, cell_type="tet10", split_left_right=True)
+        m = split_left_right(tube(1.0, [0.2, 0.3], 1.0, 8, [1, 1], 2, cell_type="tet10"))
     m = Mesh(m.points, m.cells, m.cell_type, {**m.regions, "empty": np.zeros(0, np.int64)},
              {**m.facets, "none": np.zeros((0, m.facets["inner"].shape[1]), np.int64)}, units="um")
     path = tmp_path / f"mesh.{ext}"

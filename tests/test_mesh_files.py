@@ -16,6 +16,7 @@ import jaxmorph  # noqa: F401  (float64)
 from jaxmorph.errors import MeshError, MeshWarning
 from jaxmorph.mesh import (Mesh, box, cell_quality, check_mesh, merge_coincident_nodes, read_mesh,
                            rectangle, tube, unit_square, write_mesh)
+from jaxmorph.scenarios.stomach.geometry import split_left_right
 
 
 def named(path) -> str:
@@ -263,7 +264,7 @@ def test_hdf5_xdmf_round_trip_with_regions(tmp_path, kind):
         m = Mesh(m.points, m.cells, "tri6", {"left": np.arange(0, 12), "odd": np.arange(1, 24, 2)},
                  m.facets, units="um")
     else:
-        m = tube(1.0, [0.2, 0.3], 1.0, 8, [1, 1], 2, cell_type="tet10", split_left_right=True)
+        m = split_left_right(tube(1.0, [0.2, 0.3], 1.0, 8, [1, 1], 2, cell_type="tet10"))
     p = tmp_path / "mesh.xdmf"
     write_mesh(p, m, hdf5=True)
     assert sorted(os.listdir(tmp_path)) == ["mesh.h5", "mesh.xdmf"]  # no temporary folder left

@@ -13,8 +13,9 @@ import pytest
 
 import jaxmorph  # noqa: F401
 from jaxmorph.errors import ParameterError
-from jaxmorph.scenarios import stomach2d as s2
-from jaxmorph.scenarios import stomach3d as s3
+from jaxmorph.scenarios import stomach
+from jaxmorph.scenarios.stomach import run2d as s2
+from jaxmorph.scenarios.stomach import run3d as s3
 
 #: the coarsest 3D mesh (the uniform refinement family's first level)
 TEST_RES = "level1"
@@ -22,7 +23,7 @@ TEST_RES = "level1"
 
 @pytest.fixture(scope="module")
 def model3d():
-    return s3.Stomach3DModel(s3.Stomach3DParams(resolution=TEST_RES))
+    return stomach.Stomach3DModel(stomach.Stomach3DParams(resolution=TEST_RES))
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +62,7 @@ def test_axial_shrinking_bends_the_other_way(results3d):
 
 def test_radial_growth_thickens_without_bending(results3d):
     r = results3d["fig4.12"]
-    assert abs(r["bending_angle_deg"]) < s3.BEND_TOL_DEG
+    assert abs(r["bending_angle_deg"]) < stomach.BEND_TOL_DEG
     assert r["width_ratios"]["wall"] > 1.1 and r["width_ratios"]["endoderm"] > 1.1
     assert r["agrees_with_thesis"] is True
 
@@ -85,13 +86,13 @@ def test_metrics_are_differentiable(model3d, results3d):
 
 def test_unknown_scenario_is_a_clear_error():
     with pytest.raises(ParameterError, match="unknown stomach3d scenario 'fig4.99'.*fig4.11"):
-        s3.resolve_scenario("fig4.99")
+        stomach.resolve_scenario("fig4.99")
     with pytest.raises(ParameterError, match="three"):
-        s3.parse_lambdas("1.0,1.2")
-    assert s3.resolve_scenario("4.22").lambdas == s3.SCENARIOS["fig4.22"].lambdas
-    assert s3.parse_lambdas("1/1.2, 1, sqrt(1.2)") == pytest.approx((1 / 1.2, 1.0, 1.2**0.5))
+        stomach.parse_lambdas("1.0,1.2")
+    assert stomach.resolve_scenario("4.22").lambdas == stomach.SCENARIOS["fig4.22"].lambdas
+    assert stomach.parse_lambdas("1/1.2, 1, sqrt(1.2)") == pytest.approx((1 / 1.2, 1.0, 1.2**0.5))
     with pytest.raises(ParameterError, match="unknown stomach2d study"):
-        s2.resolve_study("nope")
+        stomach.resolve_study("nope")
 
 
 def test_cli_user_triple_and_resume(tmp_path, capsys):
@@ -116,7 +117,7 @@ def test_cli_user_triple_and_resume(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_all_thirteen_coarse(tmp_path):
-    recs = s3.run_many(list(s3.SCENARIOS), s3.Stomach3DParams(resolution="coarse"), out_dir=tmp_path,
+    recs = s3.run_many(list(stomach.SCENARIOS), stomach.Stomach3DParams(resolution="coarse"), out_dir=tmp_path,
                        progress=None, plot=False)
     assert all(r["converged"] for r in recs)
     for r in recs:

@@ -402,33 +402,23 @@ def _polar(ref):
     return out
 
 
-def _layer_regions(grid: _Grid, cum, names, split_left_right):
-    """Per-layer cell regions (by the cell's radial grid index) and optional x<0 / x≥0 halves."""
+def _layer_regions(grid: _Grid, cum, names):
+    """Per-layer cell regions (by the cell's radial grid index)."""
     ir = grid.axis_idx[0].min(axis=1)
     layer = np.searchsorted(cum, ir, side="right")
-    regions = {name: np.nonzero(layer == i)[0] for i, name in enumerate(names)}
-    if split_left_right:
-        X = grid.map(grid.ref_of(grid.idx).reshape(-1, grid.dim)).reshape(grid.idx.shape)
-        cx = X[:, :, 0].mean(axis=1)  # centroid x of the cell's vertices
-        for i, name in enumerate(names):
-            regions[f"{name}_left"] = np.nonzero((layer == i) & (cx < 0))[0]
-            regions[f"{name}_right"] = np.nonzero((layer == i) & (cx >= 0))[0]
-    return regions
+    return {name: np.nonzero(layer == i)[0] for i, name in enumerate(names)}
 
 
 def annulus(r_inner: float, layer_thicknesses: Sequence[float], n_theta: int,
             n_per_layer: Sequence[int] | int, theta_range: tuple[float, float] = (0.0, 2 * np.pi),
-            cell_type: str = "tri3", layer_names: Sequence[str] | None = None,
-            split_left_right: bool = False) -> Mesh:
+            cell_type: str = "tri3", layer_names: Sequence[str] | None = None) -> Mesh:
     """2D layered annulus (or arc) r_inner ≤ r ≤ r_inner + Σ thicknesses, θ in theta_range.
 
     The polar grid has n_theta angular cells and n_per_layer[i] radial cells in layer i; tri6
     midpoints are placed through the polar map (curved edges).
 
     Returns a tri3/tri6 Mesh with regions ``<layer>`` per layer (default ``layer0``, ``layer1``…)
-    and, if ``split_left_right``, ``<layer>_left`` (cell centroid x < 0) / ``<layer>_right``
-    (x ≥ 0), overlapping the layer regions. Facet sets ``inner``, ``outer`` and, for a partial
-    arc, ``start`` (θ = θ0) and ``end`` (θ = θ1).
+    and facet sets ``inner``, ``outer`` and, for a partial arc, ``start`` (θ = θ0) and ``end`` (θ = θ1).
     """
     r, cum, names = _layers(r_inner, layer_thicknesses, n_per_layer, layer_names)
     th, full = _theta(theta_range, n_theta)
@@ -438,13 +428,13 @@ def annulus(r_inner: float, layer_thicknesses: Sequence[float], n_theta: int,
     preds = {"inner": [(0, 0)], "outer": [(0, nr)]}
     if not full:
         preds.update(start=[(1, 0)], end=[(1, nt)])
-    return grid.build(cell_type, preds, _layer_regions(grid, cum, names, split_left_right))
+    return grid.build(cell_type, preds, _layer_regions(grid, cum, names))
 
 
 def tube(r_inner: float, layer_thicknesses: Sequence[float], length: float, n_theta: int,
          n_per_layer: Sequence[int] | int, n_axial: int,
          theta_range: tuple[float, float] = (0.0, 2 * np.pi), cell_type: str = "tet4",
-         layer_names: Sequence[str] | None = None, split_left_right: bool = False) -> Mesh:
+         layer_names: Sequence[str] | None = None) -> Mesh:
     """3D layered tube (or tube sector) about the z axis, 0 ≤ z ≤ length.
 
     The (r, θ, z) grid is split into tets (6 per grid hex); tet10 midpoints go through the polar
@@ -460,5 +450,5 @@ def tube(r_inner: float, layer_thicknesses: Sequence[float], length: float, n_th
     preds = {"inner": [(0, 0)], "outer": [(0, nr)], "bottom": [(2, 0)], "top": [(2, nz)]}
     if not full:
         preds.update(start=[(1, 0)], end=[(1, nt)])
-    return grid.build(cell_type, preds, _layer_regions(grid, cum, names, split_left_right))
+    return grid.build(cell_type, preds, _layer_regions(grid, cum, names))
 

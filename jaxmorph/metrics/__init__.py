@@ -1,21 +1,12 @@
-"""Shape metrics of deformed meshes (differentiable JAX functions where used in fits)."""
+"""Generic measures of deformed meshes: volumes and circle fits (:mod:`.geometry`), and the
+self-intersection tests of shells and solids (:mod:`.intersection`, :mod:`.overlap`).
+
+Study-specific measures live with their study (the stomach's bending and wall widths in
+:mod:`jaxmorph.scenarios.stomach.metrics`); stresses per cell in :mod:`jaxmorph.fields`.
+"""
 
 from jaxmorph.metrics.geometry import deformed_volume, fit_circle
-
-__all__ = ["deformed_volume", "fit_circle"]
-from jaxmorph.metrics.stomach import (  # noqa: E402
-    BendingMetrics,
-    cell_principal_stresses,
-    centreline_fit,
-    face_tilt,
-    max_principal_stress,
-    section_metrics,
-    tube_metrics,
-)
-
-__all__ += ["BendingMetrics", "cell_principal_stresses", "centreline_fit", "face_tilt", "max_principal_stress",
-            "section_metrics", "tube_metrics"]
-from jaxmorph.metrics.intersection import (  # noqa: E402
+from jaxmorph.metrics.intersection import (
     IntersectionReport,
     SelfIntersectionWarning,
     p2_to_linear,
@@ -24,5 +15,5 @@ from jaxmorph.metrics.intersection import (  # noqa: E402
     triangle_intersections,
 )
 
-__all__ += ["IntersectionReport", "SelfIntersectionWarning", "p2_to_linear", "shell_self_intersection",
-            "surfaces_self_intersection", "triangle_intersections"]
+__all__ = ["deformed_volume", "fit_circle", "IntersectionReport", "SelfIntersectionWarning", "p2_to_linear",
+           "shell_self_intersection", "surfaces_self_intersection", "triangle_intersections"]

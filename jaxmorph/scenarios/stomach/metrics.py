@@ -38,7 +38,7 @@ import numpy as np
 
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import MeshError
-from jaxmorph.fields import cell_principal_stresses, max_principal_stress
+from jaxmorph.fields import max_principal_stress
 from jaxmorph.mesh import Mesh
 
 __all__ = [
@@ -47,8 +47,6 @@ __all__ = [
     "face_tilt",
     "tube_metrics",
     "section_metrics",
-    "max_principal_stress",
-    "cell_principal_stresses",
 ]
 
 

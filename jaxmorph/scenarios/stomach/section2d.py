@@ -1,0 +1,171 @@
+"""Thesis section 4.2: the plane-strain cross-section of the stomach and its four studies.
+
+Geometry (µm; the thesis gives only "approximately 400 µm by 200 µm" and the five regions, so
+the rest are documented defaults in
+:class:`~jaxmorph.scenarios.stomach.params.Stomach2DParams`): an elliptical ring 200 µm across
+(x, left-right) and 400 µm long (y, its long axis, dorsal-ventral), around a slit-like lumen. From
+the lumen out: the endoderm (inner, 40 µm, the larger tissue, thesis Fig. 4.7), the mesoderm
+(outer, 20 µm, whose outermost 5 µm sub-layer is the "boundary" of the boundary-growth test) and
+the liver (50 µm thick cap over the ventral end, θ ∈ [−150°, −30°], glued to the mesoderm). Each
+stomach layer is split into a LEFT half (x < 0) and a RIGHT half (x > 0). The ring is a polar grid
+r ∈ [r_lumen, r_out], θ ∈ [0, 2π) mapped to the ellipse by ``x = (a − d) cos θ,
+y = (b − d) sin θ`` with d the depth below the stomach's outer surface (concentric ellipses whose
+layers have the given thickness at the lateral and dorsal/ventral extremes).
+
+Growth: isotropic in the section plane, ``G = diag(λ, λ, 1)`` (plane strain; the out-of-plane
+stretch is 1 by default, ``out_of_plane_growth=True`` uses λ there too), on the left regions a
+study names; everything else G = I. Boundary conditions: none but the three statically
+determinate pins that remove the rigid motions (the mid-dorsal outer node: u_x = u_y = 0; the
+mid-ventral lumen node: u_x = 0); they carry no load, so the section deforms freely. Material:
+compressible neo-Hookean, ν = 0.45, E per region (endoderm/mesoderm 100 Pa, liver 100 Pa).
+
+Measures: the signed curvature of the section's midline (midpoints of mirror-image points of the
+left and right outer surface, from ventral to dorsal; positive = the left wall convex, the
+anticipated direction), its turning angle, the left/right endoderm and mesoderm widths at y = 0,
+area change and the largest first principal stress.
+
+Studies (thesis Figs. 4.3-4.6): ``stiffness`` (E inside/outside 1000/100, 100/100, 100/1000 Pa,
+left mesoderm grown), ``location`` (left endoderm only, both, mesoderm only), ``domain`` (the
+whole left mesoderm versus only its outer boundary layer) and ``lambda`` (left mesoderm
+λ = 1, 1.25, 1.5). The growing studies use λ = 1.25 (assumed) unless they vary it.
+"""
+
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from jaxmorph.constraints import fix
+from jaxmorph.errors import ParameterError
+from jaxmorph.growth import stretches_by_region
+from jaxmorph.scenarios.stomach.geometry import section_mesh
+from jaxmorph.scenarios.stomach.hypotheses import BEND_TOL_DEG
+from jaxmorph.scenarios.stomach.metrics import section_metrics
+from jaxmorph.scenarios.stomach.model import material_law
+from jaxmorph.scenarios.stomach.params import Stomach2DParams
+from jaxmorph.solid import solid_problem
+
+__all__ = ["Case2D", "LAMBDA", "STUDIES", "WALL_CURVATURE_TOL", "compare_with_thesis", "resolve_study",
+           "Stomach2DModel"]
+
+
+@dataclass(frozen=True)
+class Case2D:
+    """One 2D run: grown regions with their (isotropic, in-plane) λ, the moduli, and what the
+    thesis's caption says about it (``thesis``: "anticipated", "opposite", "not-anticipated",
+    "largest" (anticipated and the most curved of its study) or None when it says nothing)."""
+
+    name: str
+    grow: tuple[tuple[str, float], ...]
+    E_endoderm: float = 100.0
+    E_mesoderm: float = 100.0
+    label: str = ""
+    thesis: str | None = None
+
+
+LAMBDA = 1.25
+STUDIES: dict[str, tuple[str, list[Case2D]]] = {
+    "stiffness": ("Fig. 4.3: stiffness, left mesoderm grown (λ = 1.25)", [
+        Case2D("A_E1000in_100out", (("mesoderm_left", LAMBDA),), 1000.0, 100.0, "(A) E = 1000 Pa inside, 100 outside"),
+        Case2D("B_E100_100", (("mesoderm_left", LAMBDA),), 100.0, 100.0, "(B) E = 100 Pa both"),
+        Case2D("C_E100in_1000out", (("mesoderm_left", LAMBDA),), 100.0, 1000.0, "(C) E = 100 Pa inside, 1000 outside"),
+    ]),
+    "location": ("Fig. 4.4: growth location on the left side (λ = 1.25)", [
+        Case2D("A_endoderm", (("endoderm_left", LAMBDA),), label="(A) left endoderm grown", thesis="opposite"),
+        Case2D("B_both", (("endoderm_left", LAMBDA), ("mesoderm_left", LAMBDA)), label="(B) left endoderm and mesoderm",
+               thesis="anticipated"),
+        Case2D("C_mesoderm", (("mesoderm_left", LAMBDA),), label="(C) left mesoderm grown", thesis="largest"),
+    ]),
+    "domain": ("Fig. 4.5: domain versus boundary growth (λ = 1.25)", [
+        Case2D("A_domain", (("mesoderm_left", LAMBDA),), label="(A) left mesoderm (domain)", thesis="anticipated"),
+        Case2D("B_boundary", (("boundary_left", LAMBDA),), label="(B) left boundary layer only",
+               thesis="not-anticipated"),
+    ]),
+    "lambda": ("Fig. 4.6: isotropic stretch ratio of the left mesoderm", [
+        Case2D("lambda_1", (("mesoderm_left", 1.0),), label="(A) λ = 1"),
+        Case2D("lambda_1.25", (("mesoderm_left", 1.25),), label="(B) λ = 1.25"),
+        Case2D("lambda_1.5", (("mesoderm_left", 1.5),), label="(C) λ = 1.5"),
+    ]),
+}
+#: a change of the left wall's curvature below this fraction of its reference value, or a section
+#: turning angle below BEND_TOL_DEG, counts as "no change" when comparing with the thesis
+WALL_CURVATURE_TOL = 0.02
+
+
+def _direction(value: float, tol: float) -> str:
+    return "anticipated" if value > tol else "opposite" if value < -tol else "none"
+
+
+def compare_with_thesis(records: list[dict]) -> list[dict]:
+    """Add, per case, the direction of the two curvature measures and whether each matches the
+    thesis's caption: the section's bending (midline turning angle) and the left wall's own
+    convexity change (κ_left / κ_left,0 − 1); "largest" also needs the case to be the most
+    curved of its study by that measure. Returns the records (modified in place)."""
+    by_study: dict[str, list[dict]] = {}
+    for r in records:
+        by_study.setdefault(r.get("study", ""), []).append(r)
+    for rs in by_study.values():
+        for r in rs:
+            r["section_bending"] = _direction(r["turning_angle_deg"], BEND_TOL_DEG)
+            r["left_wall_bending"] = _direction(r["left_wall_curvature_change"], WALL_CURVATURE_TOL)
+            th = r.get("thesis")
+            for key, val in (("section", "turning_angle_deg"), ("left_wall", "left_wall_curvature_change")):
+                d = r[f"{key}_bending"]
+                if th is None:
+                    ok = None
+                elif th == "not-anticipated":
+                    ok = d != "anticipated"
+                elif th == "largest":
+                    ok = d == "anticipated" and r[val] >= max(q[val] for q in rs)
+                else:
+                    ok = d == th
+                r[f"agrees_{key}"] = ok
+    return records
+
+
+def resolve_study(name: str) -> list[Case2D]:
+    """The cases of a study (ParameterError naming the known ones for another name)."""
+    if name not in STUDIES:
+        raise ParameterError(f"unknown stomach2d study {name!r}; known: {', '.join(STUDIES)}, all")
+    return STUDIES[name][1]
+
+
+class Stomach2DModel:
+    """Mesh, pins and metrics of the section, built once; ``problem(case)`` sets growth and moduli
+    (same pattern and shapes, so every case reuses the compiled solver)."""
+
+    def __init__(self, params: Stomach2DParams = Stomach2DParams()):
+        self.params = params
+        self.mesh, self.marks = section_mesh(params)
+        if params.liver_support == "free":
+            self.bcs = [fix(np.array([self.marks["pin_dorsal"]]), (0, 1)),
+                        fix(np.array([self.marks["pin_ventral"]]), 0)]
+        elif params.liver_support == "clamped":
+            self.bcs = [fix("liver_outer")]
+        else:
+            raise ParameterError(f"liver_support must be 'free' or 'clamped', got {params.liver_support!r}")
+        self.metrics = section_metrics(self.mesh, self.marks["midline_pairs"], self.marks["walls"],
+                                       [("endoderm", "endoderm_left", "endoderm_right"),
+                                        ("mesoderm", "mesoderm_left", "mesoderm_right")], lateral=0, axial=1,
+                                       arcs=self.marks["arcs"])
+        self.reference = self.metrics.evaluate(self.mesh.points)
+        #: figures are drawn rigidly fitted on the right (never grown) stomach half
+        self.align_nodes = np.unique(self.mesh.cells[np.concatenate([self.mesh.region("endoderm_right"),
+                                                                     self.mesh.region("mesoderm_right")])])
+        self.base = solid_problem(self.mesh, self._material(100.0, 100.0), self.bcs)
+        self.n_quad = self.base.wdet.shape[1]
+
+    def _material(self, E_in, E_out):
+        p = self.params
+        E = np.full(self.mesh.n_cells, float(E_in))
+        E[self.mesh.region("mesoderm")] = float(E_out)
+        E[self.mesh.region("liver")] = float(p.E_liver)
+        return material_law(E, p.nu, p.material)
+
+    def problem(self, case: Case2D):
+        oop = self.params.out_of_plane_growth
+        vals = {reg: (lam, lam, lam if oop else 1.0) for reg, lam in case.grow}
+        st = stretches_by_region(self.mesh, self.n_quad, vals)
+        return self.base.with_material(self._material(case.E_endoderm, case.E_mesoderm)).with_stretches(st)
