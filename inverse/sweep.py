@@ -34,6 +34,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from jaxmorph.errors import ParameterError
 from jaxmorph.io.records import atomic_write_text
+from jaxmorph.study import ProgressBar
 
 
 def parse_grid(spec: str) -> tuple[list[str], np.ndarray]:
@@ -324,7 +325,7 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
         return [todo[i:i + cs] for i in range(0, len(todo), cs)]
 
     records: list[dict] = []
-    bar = _progress_bar(len(todo), progress)
+    bar = ProgressBar("sweep", len(todo), progress)
 
     def write(idx, recs, f):
         for i, r in zip(idx, recs):
@@ -390,27 +391,3 @@ def _path(points: np.ndarray) -> list[int]:
     if not np.array_equal(grid, points):
         return list(range(len(points)))
     return path_order(shape).tolist()
-
-
-class _progress_bar:
-    """A rich progress bar on stderr (rich comes with meshio); None-like when disabled."""
-
-    def __new__(cls, total: int, enabled: bool):
-        if not enabled or total == 0:
-            return None
-        return super().__new__(cls)
-
-    def __init__(self, total: int, enabled: bool):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-        self._p = Progress("[sweep]", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), "eta",
-                           TimeRemainingColumn(), console=Console(stderr=True))
-        self._p.start()
-        self._task = self._p.add_task("sweep", total=total)
-
-    def update(self, n: int) -> None:
-        self._p.advance(self._task, n)
-
-    def close(self) -> None:
-        self._p.stop()

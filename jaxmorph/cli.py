@@ -216,6 +216,19 @@ def _cmd_verify(args) -> int:
     return 1 if failed else 0
 
 
+def _begin(args, line: str) -> None:
+    """The run starts (see :func:`start_run`) and says so in one line."""
+    start_run(args)
+    print(line)
+
+
+def _report(table: str, out: Path) -> None:
+    """A study's table and where its summary files are."""
+    print()
+    print(table)
+    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+
+
 def _cmd_stomach3d(args) -> int:
     """Thesis section 4.3: the 3D half tube under the thirteen growth hypotheses (or a user triple)."""
     from jaxmorph.scenarios import stomach as s3
@@ -234,13 +247,10 @@ def _cmd_stomach3d(args) -> int:
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
-    start_run(args)
-    print(f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
-          f"writing to {out}")
+    _begin(args, f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
+                 f"writing to {out}")
     records = run3d.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
-    print()
-    print(run3d.format_table(records))
-    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    _report(run3d.format_table(records), out)
     return 1 if any(not r.get("converged") for r in records) else 0
 
 
@@ -332,14 +342,11 @@ def _cmd_lung(args) -> int:
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
-    start_run(args)
-    print(f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile {args.profile}; "
-          f"writing to {out}")
+    _begin(args, f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile "
+                 f"{args.profile}; writing to {out}")
     records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
                               transitions=args.all or args.transition)
-    print()
-    print(lr.format_table(records, tr))
-    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    _report(lr.format_table(records, tr), out)
     return 1 if any(r["status"].startswith("failed") for r in records) else 0
 
 

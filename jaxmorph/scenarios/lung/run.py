@@ -9,8 +9,6 @@ atomically after every run, so a killed sweep loses at most the run in progress.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import time
 import warnings
@@ -20,9 +18,11 @@ from typing import Sequence
 import numpy as np
 
 from jaxmorph.errors import ConvergenceError, MeshError, ParameterError
+from jaxmorph.io.records import NUMBER
 from jaxmorph.scenarios.lung.geometry import LungGeometry
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import RING_TOL, SINGLE_TOL, classify_flux, flux_on_shell, transition_L
+from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer
 
 __all__ = ["run_name", "run_one", "run_many", "format_table", "SUMMARY_COLUMNS", "FIG519"]
 
@@ -92,17 +92,14 @@ def _reference_curves(shell, g: LungGeometry) -> list[np.ndarray]:
 
 #: what a previous run's result.json must hold to be reused by ``--resume`` (the summary table is
 #: built from these); one that lacks any (a truncated or foreign file) is run again
-_NUM = (int, float)
-RESUME_KEYS = {"name": str, "inputs": dict, "status": str, "flux_pattern": str, "flux_dip": _NUM,
-               "azimuthal_contrast": _NUM, "seconds": _NUM}
+RESUME_KEYS = {"name": str, "inputs": dict, "status": str, "flux_pattern": str, "flux_dip": NUMBER,
+               "azimuthal_contrast": NUMBER, "seconds": NUMBER}
 
 
-def _same_inputs(old: dict, inputs: dict) -> bool:
-    try:
-        return (json.loads(json.dumps(old["inputs"])) == json.loads(json.dumps(inputs))
-                and not str(old.get("status", "failed")).startswith("failed"))
-    except Exception:
-        return False
+def ran(rec: dict) -> bool:
+    """Whether a run's record counts as done: its ``status`` is not a failure (a self-intersecting
+    reference body, whose mechanics is not run, is a finished result)."""
+    return not str(rec.get("status", "failed")).startswith("failed")
 
 
 def check_growth(params: LungParams, q, name: str = "") -> None:
@@ -230,27 +227,33 @@ def _cell(v):
 
 
 def summary_csv(records: list[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n", extrasaction="ignore")
-    w.writeheader()
-    for r in records:
-        w.writerow({k: _cell(r.get(k)) for k in SUMMARY_COLUMNS})
-    return buf.getvalue()
+    return csv_text(records, SUMMARY_COLUMNS, _cell)
+
+
+def _opt(key: str, fmt):
+    """A cell that is "-" where the record lacks ``key`` (mechanics not run)."""
+    return lambda r: "-" if r.get(key) is None else fmt(r[key])
+
+
+TABLE = Table([
+    Column("run", 22, lambda r: r["name"], left=True),
+    Column("pattern", 12, lambda r: r.get("flux_pattern", "?"), left=True),
+    Column("dip%", 5, lambda r: f"{100 * r.get('flux_dip', float('nan')):.1f}"),
+    Column("azim%", 6, lambda r: f"{100 * r.get('azimuthal_contrast', float('nan')):.1f}"),
+    Column("tip µm", 7, _opt("tip_extension_um", lambda v: f"{v:+.2f}")),
+    Column("ΔAR%", 6, _opt("aspect_ratio_change", lambda v: f"{100 * v:+.2f}")),
+    Column("self-int", 8, lambda r: "YES" if r.get("self_intersection") else "no"),
+    Column("it", 3, _opt("newton_iterations", str)),
+    Column("s", 6, lambda r: f"{r.get('seconds', float('nan')):.1f}"),
+])
 
 
 def format_table(records: list[dict], transitions: dict | None = None) -> str:
-    head = (f"{'run':<22} {'pattern':<12} {'dip%':>5} {'azim%':>6} {'tip µm':>7} {'ΔAR%':>6} {'self-int':>8} "
-            f"{'it':>3} {'s':>6}")
-    lines = [head, "-" * len(head)]
+    """The fixed-width table the command prints: a row per run (and its status where it is not
+    "ok"), then the L at which each case's flux pattern changes."""
+    lines = TABLE.header()
     for r in records:
-        tip = r.get("tip_extension_um")
-        ar = r.get("aspect_ratio_change")
-        it = r.get("newton_iterations")
-        lines.append(f"{r['name']:<22} {r.get('flux_pattern', '?'):<12} {100 * r.get('flux_dip', float('nan')):>5.1f} "
-                     f"{100 * r.get('azimuthal_contrast', float('nan')):>6.1f} "
-                     f"{'-' if tip is None else f'{tip:+.2f}':>7} {'-' if ar is None else f'{100 * ar:+.2f}':>6} "
-                     f"{'YES' if r.get('self_intersection') else 'no':>8} {'-' if it is None else it:>3} "
-                     f"{r.get('seconds', float('nan')):>6.1f}")
+        lines.append(TABLE.row(r))
         if r.get("status") != "ok":
             lines.append(f"{'':<22} {r['status'][:100]}")
     if transitions:
@@ -274,53 +277,55 @@ def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, pl
              transitions: bool = False) -> tuple[list[dict], dict]:
     """Run several (case, L, Φ) combinations; summary after each. With ``transitions``, also the
     pleural distance L* at which each case's flux pattern changes (transport only, bisection)."""
-    from jaxmorph.io import prepare_output_dir, read_json_record
+    from jaxmorph.io import prepare_output_dir
 
     out_dir = prepare_output_dir(out_dir)  # before any transport or shell is built
-    records = []
-    for i, p in enumerate(param_list):
-        name = run_name(p.geometry)
-        f = out_dir / name / "result.json"
-        if resume and f.exists():
-            old, why = read_json_record(f, RESUME_KEYS)
-            if old is None:
-                say(f"[lung] {i + 1}/{len(param_list)} {name}: previous result unusable ({why}); running it again")
-            elif _same_inputs(old, p.to_dict()):
-                say(f"[lung] {i + 1}/{len(param_list)} {name}: done already (resume)")
-                records.append(old)
-                continue
-        say(f"[lung] {i + 1}/{len(param_list)} {name} ...")
-        rec = run_one(p, out_dir, plot=plot, say=say)
+    say = sayer(say)
+    study = Study("lung", out_dir, resume, RESUME_KEYS, say=say, ok_of=ran)
+    tasks = [Task(run_name(p.geometry), p.to_dict(), p) for p in param_list]
+
+    def run_task(task: Task) -> dict:
+        rec = run_one(task.item, out_dir, plot=plot, say=say)
         tip = rec.get("tip_extension_um")
         say(f"[lung]   {rec['flux_pattern']}, tip {'-' if tip is None else f'{tip:+.2f} µm'}, "
             f"self-intersection {'YES' if rec.get('self_intersection') else 'no'}, {rec['seconds']:.1f} s"
             + ("" if rec["status"] == "ok" else f" ({rec['status'][:80]})"))
-        records.append(rec)
-        write_summary(out_dir, records)
+        return rec
+
+    records = [r.values for r in study.run(tasks, run_task, lambda recs: write_summary(out_dir, [r.values for r in recs]))]
     tr = {}
     if transitions:
-        old_tr = {}
-        if resume and (out_dir / "summary.json").exists():
-            summ, why = read_json_record(out_dir / "summary.json", {"transitions": dict})
-            if summ is None:
-                say(f"[lung] previous summary unusable ({why}); pattern transitions computed again")
-            else:
-                old_tr = {k: v for k, v in summ["transitions"].items()
-                          if isinstance(v, dict) and {"L_star", "below", "above", "inputs"} <= v.keys()}
-        for p in param_list:
-            g = p.geometry
-            key = f"case{g.case}_phi{g.thickness:g}{'' if g.axes_of == 'apical' else '_mid'}"
-            if key in tr:
-                continue
-            inputs = json.loads(json.dumps(dict(geometry={k: v for k, v in g.to_dict().items()
-                                                          if k not in ("L", "height", "tip_z")},
-                                                resolution=p.resolution if isinstance(p.resolution, str)
-                                                else vars(p.resolution))))
-            if key in old_tr and old_tr[key].get("inputs") == inputs:
-                say(f"[lung] pattern transition for {key}: done already (resume)")
-                tr[key] = old_tr[key]
-                continue
-            say(f"[lung] pattern transition in L for {key} (transport only) ...")
-            tr[key] = dict(transition_L(g, p.resolution), inputs=inputs)
+        tr = _transitions(param_list, out_dir, resume, say)
         write_summary(out_dir, records, tr)
     return records, tr
+
+
+def _transitions(param_list: Sequence[LungParams], out_dir: Path, resume: bool, say) -> dict:
+    """The L* of each (case, Φ) of ``param_list``, reused from the previous summary with ``resume``."""
+    from jaxmorph.io import read_json_record
+
+    old_tr = {}
+    if resume and (out_dir / "summary.json").exists():
+        summ, why = read_json_record(out_dir / "summary.json", {"transitions": dict})
+        if summ is None:
+            say(f"[lung] previous summary unusable ({why}); pattern transitions computed again")
+        else:
+            old_tr = {k: v for k, v in summ["transitions"].items()
+                      if isinstance(v, dict) and {"L_star", "below", "above", "inputs"} <= v.keys()}
+    tr = {}
+    for p in param_list:
+        g = p.geometry
+        key = f"case{g.case}_phi{g.thickness:g}{'' if g.axes_of == 'apical' else '_mid'}"
+        if key in tr:
+            continue
+        inputs = json.loads(json.dumps(dict(geometry={k: v for k, v in g.to_dict().items()
+                                                      if k not in ("L", "height", "tip_z")},
+                                            resolution=p.resolution if isinstance(p.resolution, str)
+                                            else vars(p.resolution))))
+        if key in old_tr and old_tr[key].get("inputs") == inputs:
+            say(f"[lung] pattern transition for {key}: done already (resume)")
+            tr[key] = old_tr[key]
+            continue
+        say(f"[lung] pattern transition in L for {key} (transport only) ...")
+        tr[key] = dict(transition_L(g, p.resolution), inputs=inputs)
+    return tr
