@@ -14,9 +14,9 @@ one after the other with a study-given function, and owns what every study did b
 * a fixed-width text table (:class:`Table` of :class:`Column`).
 """
 
-from jaxmorph.study.progress import ProgressBar, sayer
+from jaxmorph.study.progress import ProgressBar, sayer, step_reporter
 from jaxmorph.study.runner import Study, Task, TaskRecord, inputs_hash
 from jaxmorph.study.table import Column, Table, csv_text, yes_no
 
 __all__ = ["Column", "ProgressBar", "Study", "Table", "Task", "TaskRecord", "csv_text", "inputs_hash", "sayer",
-           "yes_no"]
+           "step_reporter", "yes_no"]

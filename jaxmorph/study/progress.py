@@ -5,12 +5,23 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
-__all__ = ["ProgressBar", "sayer"]
+__all__ = ["ProgressBar", "sayer", "step_reporter"]
 
 
 def sayer(say: Callable[[str], None] | None) -> Callable[[str], None]:
     """``say`` itself, or a callable that drops its lines where ``say`` is None (quiet)."""
     return say if say is not None else (lambda line: None)
+
+
+def step_reporter(label: str, say: Callable[[str], None]):
+    """A continuation ``progress`` callback saying each step's outcome: a step record has ``t``
+    (the growth fraction reached), ``status`` (0: converged), ``iterations`` and ``seconds``."""
+
+    def step(rec):
+        state = "converged" if rec.status == 0 else "failed, cutting the step"
+        say(f"[{label}]   t = {rec.t:.4g}: {state} after {rec.iterations} Newton iterations ({rec.seconds:.1f} s)")
+
+    return step
 
 
 class ProgressBar:

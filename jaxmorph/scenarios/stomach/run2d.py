@@ -15,10 +15,9 @@ from jaxmorph.fields import solution_fields, vtu_cell_data
 from jaxmorph.io import atomic_write_json, atomic_write_text, prepare_output_dir, write_solution
 from jaxmorph.io.records import NUMBER
 from jaxmorph.scenarios.stomach.params import Stomach2DParams, validate_params2d
-from jaxmorph.scenarios.stomach.run3d import step_reporter
 from jaxmorph.scenarios.stomach.section2d import STUDIES, Case2D, Stomach2DModel, compare_with_thesis, resolve_study
 from jaxmorph.solve import NewtonOptions, solve
-from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer, yes_no
+from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer, step_reporter, yes_no
 
 __all__ = ["run_case", "run_study", "format_table", "summary_rows", "COLUMNS_2D"]
 

@@ -25,7 +25,7 @@ from jaxmorph.scenarios.stomach.hypotheses import (BEND_TOL_DEG, WALL_TOL, Scena
 from jaxmorph.scenarios.stomach.model import Stomach3DModel
 from jaxmorph.scenarios.stomach.params import Stomach3DParams, validate_params3d
 from jaxmorph.solve import NewtonOptions
-from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer, yes_no
+from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer, step_reporter, yes_no
 
 __all__ = ["evaluate", "run_scenario", "run_many", "format_table", "summary_rows", "SUMMARY_COLUMNS"]
 
@@ -75,16 +75,6 @@ def evaluate(model: Stomach3DModel, scenario: Scenario, problem, result, seconds
     rec["agrees_wall"] = w
     rec["agrees_with_thesis"] = None if b is None else bool(b and (w is None or w))
     return rec
-
-
-def step_reporter(label: str, say: Callable[[str], None]):
-    """A continuation ``progress`` callback that says each step's outcome (shared with 2D)."""
-
-    def step(rec):
-        state = "converged" if rec.status == 0 else "failed, cutting the step"
-        say(f"[{label}]   t = {rec.t:.4g}: {state} after {rec.iterations} Newton iterations ({rec.seconds:.1f} s)")
-
-    return step
 
 
 def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3DModel | None = None,
