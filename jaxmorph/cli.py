@@ -152,9 +152,23 @@ def _cmd_verify(args) -> int:
     return 1 if failed else 0
 
 
+def _begin(args, line: str) -> None:
+    """The run starts (see :func:`start_run`) and says so in one line."""
+    start_run(args)
+    print(line)
+
+
+def _report(table: str, out: Path) -> None:
+    """A study's table and where its summary files are."""
+    print()
+    print(table)
+    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+
+
 def _cmd_stomach3d(args) -> int:
     """Thesis section 4.3: the 3D half tube under the thirteen growth hypotheses (or a user triple)."""
-    from jaxmorph.scenarios import stomach3d as s3
+    from jaxmorph.scenarios import stomach as s3
+    from jaxmorph.scenarios.stomach import run3d
 
     try:
         if args.lambdas is not None:
@@ -165,30 +179,28 @@ def _cmd_stomach3d(args) -> int:
             scenarios = [s3.resolve_scenario(name) for name in args.scenario.split(",")]
         params = s3.Stomach3DParams(resolution=args.resolution, frames=args.frames, nu=args.nu,
                                     material=args.material)
-        s3.validate_params(params)
+        s3.validate_params3d(params)
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
-    start_run(args)
-    print(f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
-          f"writing to {out}")
-    records = s3.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
-    print()
-    print(s3.format_table(records))
-    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    _begin(args, f"[stomach3d] {len(scenarios)} scenario(s), resolution {args.resolution}, frames {args.frames}; "
+                 f"writing to {out}")
+    records = run3d.run_many(scenarios, params, out_dir=out, resume=args.resume, plot=not args.no_plot)
+    _report(run3d.format_table(records), out)
     return 1 if any(not r.get("converged") for r in records) else 0
 
 
 def _cmd_stomach2d(args) -> int:
     """Thesis section 4.2: the plane-strain section studies."""
-    from jaxmorph.scenarios import stomach2d as s2
+    from jaxmorph.scenarios import stomach as s2
+    from jaxmorph.scenarios.stomach import run2d
 
     try:
         studies = list(s2.STUDIES) if args.study == "all" else [args.study]
         for st in studies:
             s2.resolve_study(st)
         params = s2.Stomach2DParams(resolution=args.resolution, nu=args.nu)
-        s2.validate_params(params)
+        s2.validate_params2d(params)
         prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
@@ -196,9 +208,9 @@ def _cmd_stomach2d(args) -> int:
     model = s2.Stomach2DModel(params)
     records = []
     for st in studies:
-        records += s2.run_study(st, params, out_dir=args.out, plot=not args.no_plot, resume=args.resume, model=model)
+        records += run2d.run_study(st, params, out_dir=args.out, plot=not args.no_plot, resume=args.resume, model=model)
     print()
-    print(s2.format_table(records))
+    print(run2d.format_table(records))
     print(f"\nresults under {Path(args.out)} (per study: summary.json, summary.csv, <study>.png)")
     return 0
 
@@ -266,14 +278,11 @@ def _cmd_lung(args) -> int:
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
-    start_run(args)
-    print(f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile {args.profile}; "
-          f"writing to {out}")
+    _begin(args, f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile "
+                 f"{args.profile}; writing to {out}")
     records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
                               transitions=args.all or args.transition)
-    print()
-    print(lr.format_table(records, tr))
-    print(f"\nsummary: {out / 'summary.json'}, {out / 'summary.csv'}")
+    _report(lr.format_table(records, tr), out)
     return 1 if any(r["status"].startswith("failed") for r in records) else 0
 
 

@@ -1,28 +1,20 @@
-"""Shape metrics of deformed meshes (differentiable JAX functions where used in fits)."""
+"""Generic measures of deformed meshes: volumes and circle fits (:mod:`.geometry`), and the
+self-intersection tests of shells and solids (re-exported from :mod:`jaxmorph.mesh.intersection`,
+where the geometry lives, below the solver that calls it).
+
+Study-specific measures live with their study (the stomach's bending and wall widths in
+:mod:`jaxmorph.scenarios.stomach.metrics`); stresses per cell in :mod:`jaxmorph.fields`.
+"""
 
 from jaxmorph.metrics.geometry import deformed_volume, fit_circle
-
-__all__ = ["deformed_volume", "fit_circle"]
-from jaxmorph.metrics.stomach import (  # noqa: E402
-    BendingMetrics,
-    cell_principal_stresses,
-    centreline_fit,
-    face_tilt,
-    max_principal_stress,
-    section_metrics,
-    tube_metrics,
-)
-
-__all__ += ["BendingMetrics", "cell_principal_stresses", "centreline_fit", "face_tilt", "max_principal_stress",
-            "section_metrics", "tube_metrics"]
-from jaxmorph.mesh.intersection import (  # noqa: E402
+from jaxmorph.mesh.intersection import (
     IntersectionReport,
     SelfIntersectionWarning,
     p2_to_linear,
     shell_self_intersection,
     surfaces_self_intersection,
 )
-from jaxmorph.mesh.tritri import triangle_intersections  # noqa: E402
+from jaxmorph.mesh.tritri import triangle_intersections
 
-__all__ += ["IntersectionReport", "SelfIntersectionWarning", "p2_to_linear", "shell_self_intersection",
-            "surfaces_self_intersection", "triangle_intersections"]
+__all__ = ["deformed_volume", "fit_circle", "IntersectionReport", "SelfIntersectionWarning", "p2_to_linear",
+           "shell_self_intersection", "surfaces_self_intersection", "triangle_intersections"]
