@@ -1,4 +1,4 @@
-"""The material interface: a strain energy W(A) per unit grown volume."""
+"""The material interface: a strain energy W(A) per unit grown volume, and per-cell parameters."""
 
 from __future__ import annotations
 
@@ -57,7 +57,8 @@ def safe_log_det(A):
 
 
 class Material(eqx.Module):
-    """A hyperelastic law. Subclasses implement :meth:`energy`.
+    """Abstract: a material law. Subclasses implement :meth:`energy`, :meth:`reference_energy`,
+    :meth:`cauchy` and :attr:`shear_modulus` (hyperelastic laws through :class:`Hyperelastic`).
 
     Parameter fields are scalars or per-element arrays (the solver broadcasts them to (E,)).
     Energies are in the unit of the moduli (e.g. Pa = J/m³) per unit grown volume.
@@ -67,21 +68,47 @@ class Material(eqx.Module):
     def energy(self, A: Float[Array, "3 3"]) -> Float[Array, ""]:
         """Strain energy per unit grown volume of the elastic deformation ``A`` (3×3)."""
 
+    @abc.abstractmethod
     def reference_energy(self, F: Float[Array, "3 3"], Ginv: Float[Array, "3 3"],
                          detG: Float[Array, ""]) -> Float[Array, ""]:
-        """Energy per unit *reference* volume, ``det(G) · W(F G⁻¹)`` (the morphoelastic energy)."""
-        return detG * self.energy(F @ Ginv)
+        """Energy per unit *reference* volume of the deformation ``F`` under growth ``G``."""
+
+    @abc.abstractmethod
+    def cauchy(self, F: Float[Array, "3 3"], Ginv: Float[Array, "3 3"], detG: Float[Array, ""]) -> Float[Array, "3 3"]:
+        """Cauchy stress of the current state (3×3, unit of the moduli)."""
+
+    @property
+    @abc.abstractmethod
+    def shear_modulus(self):
+        """A representative stiffness (for scaling tolerances)."""
 
     def pk1_elastic(self, A):
         """∂W/∂A (3×3), the first Piola stress of the elastic part."""
         return jax.grad(self.energy)(A)
+
+
+class Hyperelastic(Material):
+    """Abstract: a law given by W(A) alone, with the morphoelastic energy ``det(G) · W(F G⁻¹)``."""
+
+    def reference_energy(self, F, Ginv, detG):
+        """Energy per unit *reference* volume, ``det(G) · W(F G⁻¹)`` (the morphoelastic energy)."""
+        return detG * self.energy(F @ Ginv)
 
     def cauchy(self, F, Ginv, detG):
         """Cauchy stress σ = (1/J_A) (∂W/∂A) Aᵀ of the current state (3×3)."""
         A = F @ Ginv
         return self.pk1_elastic(A) @ A.T / jnp.linalg.det(A)
 
-    @property
-    def shear_modulus(self):
-        """A representative stiffness (for scaling tolerances)."""
-        raise NotImplementedError
+
+def per_cell(material: Material, n_cells: int) -> Material:
+    """Every material parameter as one value per cell, (n_cells,); a scalar, (1,) or (E,) array
+    is accepted, any other shape raises ParameterError."""
+    def one(path, p):
+        a = jnp.asarray(p, dtype=jnp.float64)
+        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] not in (1, n_cells)):
+            name = jax.tree_util.keystr(path).lstrip(".")
+            raise ParameterError(f"material parameter {name!r} has shape {a.shape}: give one value or one per "
+                                 f"cell ({n_cells},)")
+        return jnp.broadcast_to(a, (n_cells,))
+
+    return jax.tree_util.tree_map_with_path(one, material)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxmorph.materials.base import (Material, check_poisson, check_positive, is_concrete,
+from jaxmorph.materials.base import (Hyperelastic, Material, check_poisson, check_positive, is_concrete,
                                      lame_from_E_nu, safe_log_det)
 
 _INF = jnp.inf
@@ -23,7 +23,7 @@ def _isochoric_invariants(A, J):
     return I1 * Jm23, I2 * Jm23**2
 
 
-class NeoHookean(Material):
+class NeoHookean(Hyperelastic):
     """Compressible neo-Hookean: ``W = μ/2 (I1 − 3) − μ ln J + Λ/2 (ln J)²``.
 
     μ: shear modulus, Λ: first Lamé parameter (same unit, e.g. Pa). ``from_E_nu`` validates ν < 0.5.
@@ -51,7 +51,7 @@ class NeoHookean(Material):
         return self.mu
 
 
-class NearlyIncompressibleNeoHookean(Material):
+class NearlyIncompressibleNeoHookean(Hyperelastic):
     """Isochoric/volumetric split: ``W = μ/2 (J^{-2/3} I1 − 3) + κ/2 (ln J)²``.
 
     κ: bulk modulus (κ ≫ μ for near incompressibility; the thesis's incompressible neo-Hookean
@@ -83,7 +83,7 @@ class NearlyIncompressibleNeoHookean(Material):
         return self.mu
 
 
-class MooneyRivlin(Material):
+class MooneyRivlin(Hyperelastic):
     """``W = C1/2 (Ī1 − 3) + C2/2 (Ī2 − 3) + κ/2 (ln J)²`` (thesis eq. 1.46 with a volumetric term).
 
     Small-strain shear modulus μ = C1 + C2.
@@ -109,7 +109,7 @@ class MooneyRivlin(Material):
         return self.c1 + self.c2
 
 
-class Fung(Material):
+class Fung(Hyperelastic):
     """Isotropic Fung law (thesis eq. 1.47): ``W = c/2 (e^Q − 1) + K/2 ((J² − 1)/2 − ln J)``,
     ``Q = b (Ī1 − 3)``. Small-strain shear modulus μ = c b.
     """
@@ -152,18 +152,22 @@ class LinearElastic(Material):
     def from_E_nu(cls, E, nu) -> "LinearElastic":
         return cls(*lame_from_E_nu(E, nu))
 
-    def energy(self, A):
-        eps = 0.5 * (A + A.T) - jnp.eye(3)
-        return self.mu * jnp.sum(eps * eps) + 0.5 * self.lmbda * jnp.trace(eps) ** 2
-
-    def reference_energy(self, F, Ginv, detG):
-        G = jnp.linalg.inv(Ginv)
-        e = 0.5 * (F + F.T) - G  # ε − ε_g = (sym F − I) − (G − I)
+    def _quadratic(self, e):
         return self.mu * jnp.sum(e * e) + 0.5 * self.lmbda * jnp.trace(e) ** 2
 
+    @staticmethod
+    def _strain(F, Ginv):
+        """ε − ε_g = (sym F − I) − (G − I)."""
+        return 0.5 * (F + F.T) - jnp.linalg.inv(Ginv)
+
+    def energy(self, A):
+        return self._quadratic(0.5 * (A + A.T) - jnp.eye(3))
+
+    def reference_energy(self, F, Ginv, detG):
+        return self._quadratic(self._strain(F, Ginv))
+
     def cauchy(self, F, Ginv, detG):
-        G = jnp.linalg.inv(Ginv)
-        e = 0.5 * (F + F.T) - G
+        e = self._strain(F, Ginv)
         return 2 * self.mu * e + self.lmbda * jnp.trace(e) * jnp.eye(3)
 
     @property
