@@ -1,7 +1,13 @@
-"""Reference simplex elements (tri3, tri6, tet4, tet10), quadrature and per-mesh geometry."""
+"""Reference simplex elements and their per-mesh geometry.
 
-from jaxmorph.elements.reference import ELEMENTS, Element, get_element
+:mod:`~jaxmorph.elements.reference`: shape functions of tri3, tri6, tet4, tet10 (the one table,
+:func:`tri6_shape` / :func:`tri6_gradient` in closed form); :mod:`~jaxmorph.elements.quadrature`:
+simplex rules; :mod:`~jaxmorph.elements.geometry`: physical gradients and weights of a mesh.
+"""
+
+from jaxmorph.elements.reference import ELEMENTS, Element, get_element, tri6_gradient, tri6_shape
 from jaxmorph.elements.quadrature import quadrature
 from jaxmorph.elements.geometry import ElementGeometry, element_geometry
 
-__all__ = ["ELEMENTS", "Element", "get_element", "quadrature", "ElementGeometry", "element_geometry"]
+__all__ = ["ELEMENTS", "Element", "get_element", "tri6_shape", "tri6_gradient", "quadrature", "ElementGeometry",
+           "element_geometry"]

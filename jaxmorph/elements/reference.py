@@ -1,4 +1,9 @@
-"""Lagrange shape functions on reference simplices, in VTK/meshio node order."""
+"""Lagrange shape functions on reference simplices, in VTK/meshio node order.
+
+The one table of them: :data:`ELEMENTS` (JAX-traceable, gradients by ``jax.jacfwd``, evaluated
+through a cache) and :func:`tri6_shape` / :func:`tri6_gradient`, the P2 triangle in closed form
+for numpy or jax.numpy arrays (the shell and the P2 surface tools).
+"""
 
 from __future__ import annotations
 
@@ -21,10 +26,24 @@ def _p1(xi):
     return _bary(xi)
 
 
-def _tri6(xi):
-    L = _bary(xi)
-    edges = [(0, 1), (1, 2), (2, 0)]
-    return jnp.concatenate([L * (2 * L - 1), jnp.stack([4 * L[i] * L[j] for i, j in edges])])
+def tri6_shape(xi, xp=np):
+    """tri6 shape functions at points ``xi`` (..., 2) -> (..., 6), VTK order (vertices, then the
+    midpoints of edges 01, 12, 20); ``xp`` is numpy or jax.numpy."""
+    x, y = xi[..., 0], xi[..., 1]
+    L = (1 - (x + y), x, y)  # L0 as _bary forms it: the solid's tri6 values are unchanged
+    return xp.stack([L[0] * (2 * L[0] - 1), L[1] * (2 * L[1] - 1), L[2] * (2 * L[2] - 1),
+                     4 * L[0] * L[1], 4 * L[1] * L[2], 4 * L[2] * L[0]], axis=-1)
+
+
+def tri6_gradient(xi, xp=np):
+    """∂N_a/∂ξ of the tri6 at points ``xi`` (..., 2) -> (..., 6, 2), the derivative of
+    :func:`tri6_shape`."""
+    x, y = xi[..., 0], xi[..., 1]
+    L0 = 1 - (x + y)
+    z = xp.zeros_like(x)
+    dx = xp.stack([-(4 * L0 - 1), 4 * x - 1, z, 4 * (L0 - x), 4 * y, -4 * y], axis=-1)
+    dy = xp.stack([-(4 * L0 - 1), z, 4 * y - 1, -4 * x, 4 * x, 4 * (L0 - y)], axis=-1)
+    return xp.stack([dx, dy], axis=-1)
 
 
 def _tet10(xi):
@@ -74,7 +93,7 @@ def _with_midpoints(v, edges):
 ELEMENTS: dict[str, Element] = {
     # P1 elements have a constant gradient: one point integrates a per-cell growth exactly.
     "tri3": Element("tri3", 2, 3, 1, "triangle", 1, _p1, _TRI_NODES),
-    "tri6": Element("tri6", 2, 6, 2, "triangle", 2, _tri6,
+    "tri6": Element("tri6", 2, 6, 2, "triangle", 2, functools.partial(tri6_shape, xp=jnp),
                     _with_midpoints(_TRI_NODES, [(0, 1), (1, 2), (2, 0)])),
     "tet4": Element("tet4", 3, 4, 1, "tetrahedron", 1, _p1, _TET_NODES),
     "tet10": Element("tet10", 3, 10, 2, "tetrahedron", 2, _tet10,
