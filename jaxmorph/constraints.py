@@ -1,8 +1,10 @@
-"""Dirichlet conditions, symmetry planes and pinned points as a reduced set of free DOFs.
+"""The boundary-condition vocabulary of every model: Dirichlet values and symmetry planes on
+selected nodes, reduced to a set of free DOFs by one builder (:func:`constrain`).
 
-DOF numbering: global dof = node * dim + component. A constraint fixes components of nodes to
-values (displacements, in the mesh's length unit); the solver works on the remaining free DOFs.
-Prescribed values are scaled with the continuation parameter t like the growth.
+DOF numbering: global dof = node · (n_orders · n_components) + order · n_components + component
+(the solid: node · dim + component, one order; the shell: node · 3(p+1) + 3k + i for u^k).
+Values are deviations from the reference state (displacements, in the mesh's length unit) and are
+scaled with the continuation parameter t like the growth; the solver works on the free DOFs.
 """
 
 from __future__ import annotations
@@ -21,19 +23,35 @@ Where = Union[str, np.ndarray, Sequence[int], Callable[[np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class Dirichlet:
-    """Fix ``components`` of the nodes selected by ``where`` to ``value``.
+    """Prescribe ``components`` (empty: all) of the unknowns of ``orders`` (empty: all; the solid
+    has one order, the shell u⁰ … u^p) at the nodes selected by ``where``.
 
-    ``where``: a facet-set name, node indices, or a predicate on the points (N, dim) -> bool (N,).
+    ``where``: a set name (facet set of a solid mesh, node/edge set of a shell mesh), node indices,
+    or a predicate on the points (N, dim) -> bool (N,).
     ``value``: a number, an array with one value per selected node, or a callable of the selected
-    nodes' coordinates (n, dim) -> (n,) per component.
+    nodes' reference coordinates (n, dim) -> (n,) or (n, n_components) (component columns). It is
+    the deviation from the reference state unless ``absolute`` (then the unknown's own value).
     """
 
     where: Where
-    components: tuple[int, ...]
+    components: tuple[int, ...] = ()
     value: object = 0.0
+    orders: tuple[int, ...] = ()
+    absolute: bool = False
 
     def nodes(self, mesh) -> np.ndarray:
+        """The selected nodes of a solid mesh (set names are facet sets)."""
         return select_nodes(mesh, self.where, mesh.facet_nodes)
+
+
+@dataclass(frozen=True)
+class SymmetryPlane:
+    """Symmetry plane normal to coordinate ``axis`` on the nodes ``where``: the normal component
+    of the position keeps its reference value (zero normal displacement) and, for a shell, the
+    normal components of the higher unknowns u^k (k ≥ 1) vanish."""
+
+    where: Where
+    axis: int
 
 
 def select_nodes(mesh, where: Where, named: Callable[[str], np.ndarray]) -> np.ndarray:
@@ -54,14 +72,19 @@ def select_nodes(mesh, where: Where, named: Callable[[str], np.ndarray]) -> np.n
 
 def fix(where: Where, components: Sequence[int] | int | None = None, value=0.0) -> Dirichlet:
     """A Dirichlet condition; ``components=None`` means all components (clamped)."""
-    if isinstance(components, int):
-        components = (components,)
-    return Dirichlet(where, tuple(components) if components is not None else (), value)
+    return Dirichlet(where, as_indices(components), value)
 
 
-def symmetry(where: Where, axis: int) -> Dirichlet:
+def as_indices(x) -> tuple[int, ...]:
+    """An int, a sequence of ints or None (empty: all) as a tuple."""
+    return (x,) if isinstance(x, int) else tuple(x or ())
+
+
+def symmetry(where: Where, axis: int) -> SymmetryPlane:
     """Symmetry plane normal to a coordinate axis: zero normal displacement on ``where``."""
-    return Dirichlet(where, (int(axis),), 0.0)
+    if int(axis) not in (0, 1, 2):
+        raise ParameterError(f"symmetry plane axis must be 0, 1 or 2, got {axis}")
+    return SymmetryPlane(where, int(axis))
 
 
 def nearest_node(mesh, point) -> int:
@@ -99,7 +122,7 @@ def rigid_body_pins(mesh) -> list[Dirichlet]:
 
 
 class Constraints(eqx.Module):
-    """The reduced DOF set. ``free`` and ``fixed`` partition ``range(n_points * dim)``."""
+    """The reduced DOF set. ``free`` and ``fixed`` partition ``range(n_dofs)``."""
 
     free: np.ndarray
     fixed: np.ndarray
@@ -123,23 +146,46 @@ def prescribe(values: np.ndarray, dofs: np.ndarray, v, where: Callable[[int], st
     values[dofs] = v
 
 
-def build_constraints(mesh, bcs: Sequence[Dirichlet]) -> Constraints:
-    """Collect conditions; conflicting values on one DOF raise ParameterError."""
-    d = mesh.dim
-    n_dofs = mesh.n_points * d
+def constrain(mesh, bcs: Sequence[Dirichlet | SymmetryPlane], named: Callable[[str], np.ndarray],
+              n_components: int, n_orders: int = 1, reference: Callable | None = None,
+              what: str = "prescribed displacement", rtol: float = 1e-14) -> Constraints:
+    """The free and fixed DOFs of ``mesh`` (``n_orders × n_components`` unknowns per node) under
+    ``bcs``; conflicting values on one DOF raise ParameterError.
+
+    ``named``: looks up a set name's nodes. ``reference(nodes, k, c)``: the reference value of
+    component c of unknown k at ``nodes`` (n,) (default 0), used by ``absolute`` values and by
+    symmetry planes at k ≥ 1. ``what`` and ``rtol``: the conflict message and tolerance.
+    """
+    npn = n_components * n_orders
+    n_dofs = mesh.n_points * npn
     values = np.full(n_dofs, np.nan)
+    ref = (lambda nodes, k, c: np.zeros(nodes.shape)) if reference is None else reference
+
+    def put(nodes, k, c, v):
+        if not 0 <= c < n_components:
+            raise ParameterError(f"component {c} out of range [0, {n_components})")
+        at = (lambda i: f"node {int(nodes[i])} component {c}") if n_orders == 1 else \
+            (lambda i: f"node {int(nodes[i])}, order {k}, component {c}")
+        prescribe(values, nodes * npn + k * n_components + c, v, at, what=what, rtol=rtol)
+
     for bc in bcs:
-        nodes = bc.nodes(mesh)
-        comps = bc.components or tuple(range(d))
-        for comp in comps:
-            if not 0 <= comp < d:
-                raise ParameterError(f"component {comp} out of range for a {d}D mesh")
-            v = bc.value
-            if callable(v):
-                v = np.asarray(v(mesh.points[nodes]), dtype=np.float64)
-                v = v[:, comp] if v.ndim == 2 else v
-            prescribe(values, nodes * d + comp, v, lambda i: f"node {int(nodes[i])} component {comp}",
-                      what="prescribed displacement", rtol=1e-14)
+        nodes = select_nodes(mesh, bc.where, named)
+        if isinstance(bc, SymmetryPlane):
+            for k in range(n_orders):
+                put(nodes, k, bc.axis, 0.0 if k == 0 else -ref(nodes, k, bc.axis))
+            continue
+        v = np.asarray(bc.value(mesh.points[nodes]) if callable(bc.value) else bc.value, dtype=np.float64)
+        for k in bc.orders or tuple(range(n_orders)):
+            if not 0 <= k < n_orders:
+                raise ParameterError(f"order {k} out of range for p = {n_orders - 1}")
+            for c in bc.components or tuple(range(n_components)):
+                vc = v[:, c] if v.ndim == 2 else v
+                put(nodes, k, c, vc - ref(nodes, k, c) if bc.absolute else vc)
     fixed = np.nonzero(np.isfinite(values))[0]
     free = np.nonzero(~np.isfinite(values))[0]
     return Constraints(free=free, fixed=fixed, fixed_values=values[fixed], n_dofs=n_dofs)
+
+
+def build_constraints(mesh, bcs: Sequence[Dirichlet | SymmetryPlane]) -> Constraints:
+    """The constraints of a solid mesh: displacements, set names are facet sets."""
+    return constrain(mesh, bcs, mesh.facet_nodes, mesh.dim)
