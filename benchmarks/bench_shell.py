@@ -77,7 +77,7 @@ def _bilayer(records):
 
 def _obstacle(records):
     from jaxmorph.shell import linear_response
-    from jaxmorph.shell import problem as sp
+    from jaxmorph.scenarios import shells as sp
 
     cases = [("scordelis_lo", sp.scordelis_lo_problem, 0.3024, 0.02, (4, 8, 16, 32)),
              ("pinched_cylinder", sp.pinched_cylinder_problem, 1.8248e-5, 0.05, (8, 16, 32)),

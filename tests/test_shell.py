@@ -18,7 +18,7 @@ from jaxmorph.materials import MooneyRivlin, NeoHookean
 from jaxmorph.shell import (ShellMesh, blend_isotropic, capped_tube, clamp, cylinder, fix, hemisphere,
                             linear_response, plate, point_load, pole_weight, pressure, shell_frames, shell_problem,
                             strip, symmetry_plane)
-from jaxmorph.shell.mesh import extrude_tets
+from jaxmorph.shell.extrude import extrude_tets
 from jaxmorph.solve import NewtonOptions, solve
 
 MAT = NeoHookean.from_E_nu(1.0, 0.3)
@@ -329,7 +329,7 @@ def test_extruded_tetrahedra_fill_the_shell_body():
                                                ("pinched_cylinder", 32, 1.8248e-5, 0.05),
                                                ("pinched_hemisphere", 32, 0.0924, 0.05)])
 def test_shell_obstacle_course(case, n, ref, tol):
-    from jaxmorph.shell import problem as sp
+    from jaxmorph.scenarios import shells as sp
 
     make = dict(scordelis_lo=sp.scordelis_lo_problem, pinched_cylinder=sp.pinched_cylinder_problem,
                 pinched_hemisphere=sp.pinched_hemisphere_problem)[case]

@@ -1,22 +1,23 @@
 """The thick shell: a quadratic-director 3D-shell on P2 triangles (``shared/design/SHELL.md``).
 
-``ShellMesh`` and its generators (:mod:`jaxmorph.shell.mesh`), the element kinematics and
-quadrature (:mod:`jaxmorph.shell.element`) and :class:`ShellProblem`, an
-:class:`~jaxmorph.solve.problem.EnergyProblem` that :func:`jaxmorph.solve.solve` solves like the
-solid (:mod:`jaxmorph.shell.problem`).
+:class:`ShellMesh` (:mod:`~jaxmorph.shell.mesh`) and its generators (:mod:`~jaxmorph.shell.generators`),
+the element kinematics and quadrature (:mod:`~jaxmorph.shell.element`), conditions and dead loads
+(:mod:`~jaxmorph.shell.conditions`), growth inputs (:mod:`~jaxmorph.shell.growth`) and
+:class:`ShellProblem` (:mod:`~jaxmorph.shell.problem`), which :func:`jaxmorph.solve.solve` solves
+like the solid. The obstacle-course cases are in :mod:`jaxmorph.scenarios.shells`.
 """
 
+from jaxmorph.shell.conditions import (PointLoad, SurfaceLoad, clamp, fix, point_load, pressure, self_weight,
+                                       surface_load, symmetry_plane)
 from jaxmorph.shell.element import ShellQuadrature, shell_frames, shell_quadrature, thickness_rule
-from jaxmorph.shell.mesh import (ShellMesh, angle_weighted_normals, capped_tube, cylinder, hemisphere,
-                                 pinched_cylinder_octant, pinched_hemisphere_quarter, plate, scordelis_lo_roof,
-                                 strip, surface_from_map)
-from jaxmorph.shell.problem import (PointLoad, ShellDirichlet, ShellProblem, SurfaceLoad, blend_isotropic, clamp,
-                                    fix, linear_response, point_load, pole_weight, pressure, self_weight,
-                                    shell_problem, surface_load, symmetry_plane)
+from jaxmorph.shell.extrude import extrude_tets
+from jaxmorph.shell.generators import capped_tube, cylinder, hemisphere, plate, strip, surface_from_map
+from jaxmorph.shell.growth import blend_isotropic, pole_weight
+from jaxmorph.shell.mesh import ShellMesh, angle_weighted_normals
+from jaxmorph.shell.problem import ShellProblem, linear_response, shell_problem
 
 __all__ = ["ShellMesh", "surface_from_map", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
-           "scordelis_lo_roof", "pinched_cylinder_octant", "pinched_hemisphere_quarter", "angle_weighted_normals",
-           "ShellQuadrature", "shell_quadrature", "thickness_rule", "shell_frames",
-           "ShellProblem", "shell_problem", "ShellDirichlet", "clamp", "symmetry_plane", "fix", "PointLoad",
+           "angle_weighted_normals", "extrude_tets", "ShellQuadrature", "shell_quadrature", "thickness_rule",
+           "shell_frames", "ShellProblem", "shell_problem", "clamp", "symmetry_plane", "fix", "PointLoad",
            "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure", "linear_response",
            "blend_isotropic", "pole_weight"]

@@ -27,24 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.elements.quadrature import quadrature
+from jaxmorph.elements.reference import tri6_gradient, tri6_shape
 from jaxmorph.errors import ParameterError
 
-__all__ = ["ShellQuadrature", "shell_quadrature", "thickness_rule", "tri6_shape", "reference_state",
-           "reference_jacobians", "shape_table", "deformation_gradients", "shell_frames"]
-
-
-def tri6_shape(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """tri6 shape functions (Q, 6) and their ξ-derivatives (Q, 6, 2) at points (Q, 2), VTK order."""
-    xi = np.atleast_2d(np.asarray(xi, float))
-    x, y = xi[:, 0], xi[:, 1]
-    L = np.stack([1 - x - y, x, y], 1)
-    N = np.concatenate([L * (2 * L - 1), np.stack([4 * L[:, 0] * L[:, 1], 4 * L[:, 1] * L[:, 2],
-                                                   4 * L[:, 2] * L[:, 0]], 1)], 1)
-    L0 = L[:, 0]
-    z = np.zeros_like(x)
-    dx = np.stack([-(4 * L0 - 1), 4 * x - 1, z, 4 * (L0 - x), 4 * y, -4 * y], 1)
-    dy = np.stack([-(4 * L0 - 1), z, 4 * y - 1, -4 * x, 4 * x, 4 * (L0 - y)], 1)
-    return N, np.stack([dx, dy], -1)
+__all__ = ["ShellQuadrature", "shell_quadrature", "thickness_rule", "reference_state", "reference_jacobians",
+           "cell_jacobians", "shape_table", "deformation_gradients", "shell_frames"]
 
 
 def thickness_rule(n_gauss: int, layers: Sequence[float] | None = None):
@@ -90,7 +77,11 @@ class ShellQuadrature(eqx.Module):
 
     @property
     def n_plane(self) -> int:
-        return int(self.xi.shape[0])
+        return int(self.N.shape[0])
+
+    @property
+    def n_layers(self) -> int:
+        return int(self.layer.max()) + 1
 
     @property
     def n_thick(self) -> int:
@@ -99,10 +90,6 @@ class ShellQuadrature(eqx.Module):
     @property
     def n_points(self) -> int:
         return self.n_plane * self.n_thick
-
-    @property
-    def n_layers(self) -> int:
-        return int(self.layer.max()) + 1
 
 
 def shape_table(N: np.ndarray, dN: np.ndarray, zeta: np.ndarray, order: int) -> np.ndarray:
@@ -130,7 +117,7 @@ def shell_quadrature(order: int = 2, plane: str | int = "full", layers: Sequence
         raise ParameterError(f"through-thickness order p must be >= 1, got {order}")
     deg = {"full": 4, "reduced": 2}.get(plane, plane)
     xi, wq = quadrature("triangle", int(deg))
-    N, dN = tri6_shape(xi)
+    N, dN = tri6_shape(xi), tri6_gradient(xi)
     zeta, wz, lid = thickness_rule(order + 1 if n_gauss is None else n_gauss, layers)
     D = shape_table(N, dN, zeta, order)
     return ShellQuadrature(xi=xi, w_plane=wq, zeta=zeta, w_thick=wz, layer=lid, N=N, dN=dN, D=D,
@@ -157,6 +144,19 @@ def reference_jacobians(Xe, ne, He, N, dN, zeta):
     return J.reshape(Q * T, 3, 3)
 
 
+def cell_jacobians(mesh, quad: ShellQuadrature, zeta) -> np.ndarray:
+    """J0 = [X,ξ1  X,ξ2  X,ζ] at the in-plane points × ``zeta`` of every cell of ``mesh`` (numpy,
+    for the set-up), (E, Q, Z, 3, 3)."""
+    c = np.asarray(mesh.cells)
+    X, d = mesh.points[c], 0.5 * mesh.thickness[c][..., None] * mesh.normals[c]
+    zeta = np.asarray(zeta, float)
+    t = np.einsum("qam,eai->eqim", quad.dN, X)[:, :, None] + \
+        zeta[None, None, :, None, None] * np.einsum("qam,eai->eqim", quad.dN, d)[:, :, None]
+    xz = np.einsum("qa,eai->eqi", quad.N, d)
+    xz = np.broadcast_to(xz[:, :, None, :, None], t.shape[:-1] + (1,))
+    return np.concatenate([t, xz], axis=-1)
+
+
 def deformation_gradients(Ue, D, J0inv):
     """F (P, 3, 3) from the element unknowns Ue (6(p+1), 3), the table D (P, 6(p+1), 3) and J0⁻¹."""
     return jnp.einsum("Ai,pAm,pmK->piK", Ue, D, J0inv)
@@ -169,7 +169,7 @@ def shell_frames(J0: np.ndarray, axis=None) -> np.ndarray:
     ``axis`` onto the tangent plane (the tube's centreline direction; default the global x axis),
     e_h = n × e_z. ``axis``: (3,) or per point (..., 3) matching J0's leading axes. Where the
     projection vanishes (an umbilic such as a cap's pole) an arbitrary tangent direction is used:
-    there in-plane growth should be isotropic (see :func:`jaxmorph.shell.problem.blend_isotropic`).
+    there in-plane growth should be isotropic (see :func:`jaxmorph.shell.growth.blend_isotropic`).
     Returns (..., 3, 3).
     """
     J0 = np.asarray(J0, float)

@@ -37,7 +37,8 @@ import numpy as np
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.mesh import Mesh, check_mesh, to_quadratic
 from jaxmorph.mesh.generators import _Grid
-from jaxmorph.shell.mesh import ShellMesh, _merge, surface_from_map
+from jaxmorph.shell.generators import _merge, surface_from_map
+from jaxmorph.shell.mesh import ShellMesh
 
 __all__ = ["CASES", "LungCase", "LungGeometry", "LungResolution", "RESOLUTIONS", "roi_mesh", "epithelium_mesh",
            "match_nodes", "ellipse_perimeter"]
