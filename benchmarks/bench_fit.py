@@ -28,10 +28,10 @@ def main():
     ap.add_argument("--resolution", default="coarse")
     ap.add_argument("--target-resolution", default="medium")
     args = ap.parse_args()
-    from inverse.fit import fit, metric_residual, shape_residual
-    from inverse.models import Stomach3DForward
-    from inverse.params import StretchParams
-    from inverse.targets import Target
+    from jaxmorph.inverse.fit import fit, metric_residual, shape_residual
+    from jaxmorph.inverse.models import Stomach3DForward
+    from jaxmorph.inverse.params import StretchParams
+    from jaxmorph.inverse.targets import Target
     from jaxmorph.io import atomic_write_json, environment
     from jaxmorph.scenarios.stomach import Stomach3DParams
 

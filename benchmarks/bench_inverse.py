@@ -56,7 +56,7 @@ def _median_time(f, repeat=5):
 
 
 def _model(resolution, names=("lR", "lh", "lz")):
-    from inverse.models import make_model
+    from jaxmorph.inverse.models import make_model
     from jaxmorph.scenarios.stomach import Stomach3DParams
 
     return make_model("stomach3d", names=names, params=Stomach3DParams(resolution=resolution))
@@ -80,7 +80,7 @@ def part_loop(args):
     import jax
     import jax.numpy as jnp
 
-    from inverse.sweep import parse_grid
+    from jaxmorph.inverse.sweep import parse_grid
 
     names, pts = parse_grid(GRID)
     model = _model(args.resolution, names)
@@ -126,9 +126,9 @@ def part_sweep(args):
 def part_fit(args):
     import jax.numpy as jnp
 
-    from inverse.fit import fit, metric_residual
-    from inverse.params import parse_param_spec
-    from inverse.targets import Target
+    from jaxmorph.inverse.fit import fit, metric_residual
+    from jaxmorph.inverse.params import parse_param_spec
+    from jaxmorph.inverse.targets import Target
 
     model = _model(args.resolution)
     lam = (0.88, 1.05, 1.15)

@@ -3,11 +3,12 @@ fitting (optax), normalised sensitivities and path-following, resumable paramete
 
 Every gradient here flows through :func:`jaxmorph.solve.implicit.equilibrium` (implicit
 differentiation, one adjoint solve per gradient).
+
+The folder ``inverse/`` at the top of the repository installs as ``jaxmorph.inverse``
+(``pyproject.toml``'s package-dir), so importing it imports ``jaxmorph`` first (float64).
 """
 
-import jaxmorph  # noqa: F401  (float64)
-
-from inverse.params import StretchParams, parse_param_spec
-from inverse.sweep import parse_grid, read_results, run_sweep
+from jaxmorph.inverse.params import StretchParams, parse_param_spec
+from jaxmorph.inverse.sweep import parse_grid, read_results, run_sweep
 
 __all__ = ["StretchParams", "parse_param_spec", "parse_grid", "read_results", "run_sweep"]

@@ -23,7 +23,7 @@ def _check_out(args) -> Path:
 
 
 def _model(args, names):
-    from inverse.models import make_model
+    from jaxmorph.inverse.models import make_model
 
     kw = {}
     if args.model == "stomach3d":
@@ -42,9 +42,9 @@ def cmd_fit(args) -> int:
 
     import numpy as np
 
-    from inverse.fit import fit, metric_residual, shape_residual
-    from inverse.params import COMPONENTS, parse_param_spec
-    from inverse.targets import load_target, shape_summary, target_table
+    from jaxmorph.inverse.fit import fit, metric_residual, shape_residual
+    from jaxmorph.inverse.params import COMPONENTS, parse_param_spec
+    from jaxmorph.inverse.targets import load_target, shape_summary, target_table
     from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
 
@@ -161,7 +161,7 @@ def cmd_fit(args) -> int:
 def cmd_sensitivity(args) -> int:
     import numpy as np
 
-    from inverse.sensitivity import sensitivity_matrix
+    from jaxmorph.inverse.sensitivity import sensitivity_matrix
     from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
     from jaxmorph.scenarios.stomach import resolve_scenario
@@ -198,8 +198,8 @@ def cmd_sensitivity(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from inverse.models import canonical_names
-    from inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep
+    from jaxmorph.inverse.models import canonical_names
+    from jaxmorph.inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep
     from jaxmorph.errors import ParameterError
 
     names, pts = parse_grid(args.grid)

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from inverse.params import COMPONENTS, StretchParams
+from jaxmorph.inverse.params import COMPONENTS, StretchParams
 
 
 class SolveCounter:
@@ -40,7 +40,7 @@ def theta_from_z(params: StretchParams, model, z, group: str = "left"):
 def metric_residual(model, targets) -> Callable:
     """``(theta, u) -> weighted metric residuals`` for scalar targets, at the equilibrium ``u``
     (differentiable in theta through the implicit tangent at u)."""
-    from inverse.targets import weighted_residuals
+    from jaxmorph.inverse.targets import weighted_residuals
 
     def f(theta, u):
         return weighted_residuals(model.metrics_at(theta, u), targets)
@@ -50,7 +50,7 @@ def metric_residual(model, targets) -> Callable:
 
 def shape_residual(model, points) -> Callable:
     """``(theta, u) -> Chamfer residuals`` of the deformed surface to ``points``."""
-    from inverse.targets import chamfer_residuals
+    from jaxmorph.inverse.targets import chamfer_residuals
     from jaxmorph.solve.implicit import at_equilibrium
 
     surf = jnp.asarray(model.surface_nodes)

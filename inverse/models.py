@@ -47,7 +47,7 @@ def _triple(theta, names):
 
 
 def canonical_names(names) -> tuple[str, ...]:
-    from inverse.params import _component
+    from jaxmorph.inverse.params import _component
 
     out = tuple(_component(n) for n in names)
     if len(set(out)) != len(out):

@@ -5,7 +5,7 @@
 * The points are ordered along a boustrophedon path (:func:`path_order`: neighbours on the path
   are neighbours in the grid) and cut into chunks of consecutive points (on Dask, one per
   worker). A chunk's first point is solved cold, each next one path-followed from its
-  neighbour's equilibrium (:meth:`inverse.models.ForwardModel.solve` with a start); a point whose
+  neighbour's equilibrium (:meth:`jaxmorph.inverse.models.ForwardModel.solve` with a start); a point whose
   warm solve fails is retried cold, and if that fails too it is recorded with its reason.
 * Chunks run in-process (``workers=0``) or on Dask as a chain of tasks of ~8 points, each handed
   its predecessor's last equilibrium: on an in-process ``LocalCluster`` of ``workers``
@@ -107,7 +107,7 @@ class ModelSpec:
         return cls(name, tuple(names), tuple(sorted(kwargs.items())))
 
     def build(self):
-        from inverse.models import make_model
+        from jaxmorph.inverse.models import make_model
 
         return make_model(self.name, names=self.names, **dict(self.kwargs))
 
@@ -141,7 +141,7 @@ def solve_point(model, theta, prev=None) -> tuple[dict, tuple | None]:
     solve, its factors are still held and the predictor uses them (``fresh``)."""
     import jax
 
-    from inverse.models import ForwardModel
+    from jaxmorph.inverse.models import ForwardModel
 
     theta = np.asarray(theta, np.float64)
     t0 = time.perf_counter()

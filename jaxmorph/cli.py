@@ -334,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_cmd_verify)
     _add_stomach_parsers(sub)
     _add_lung_parser(sub)
-    from inverse.cli import register as _add_inverse_parsers
+    from jaxmorph.inverse.cli import register as _add_inverse_parsers
 
     _add_inverse_parsers(sub)
     for sp in sub.choices.values():  # --debug after the command works too

@@ -1,5 +1,5 @@
 """Argument types and the run-start marker shared by the command modules (:mod:`jaxmorph.cli`,
-:mod:`inverse.cli`): strict values for argparse that never ``eval`` and refuse NaN, inf and
+:mod:`jaxmorph.inverse.cli`): strict values for argparse that never ``eval`` and refuse NaN, inf and
 garbage with the flag named, and :func:`start_run`, which ends a command's validation."""
 
 from __future__ import annotations

@@ -18,8 +18,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import inverse.cli
-import inverse.sweep
+import jaxmorph.inverse.cli
+import jaxmorph.inverse.sweep
 import jaxmorph  # noqa: F401
 from jaxmorph import cli
 from jaxmorph.cli import main
@@ -59,8 +59,8 @@ def no_work(monkeypatch):
     monkeypatch.setattr(stomach, "Stomach2DModel", _fail("the 2D model was built"))
     monkeypatch.setattr(lr, "flux_on_shell", _fail("the lung transport was solved"))
     monkeypatch.setattr(lr, "LungModel", _fail("the lung shell was built"))
-    monkeypatch.setattr(inverse.cli, "_model", _fail("the inverse model was built"))
-    monkeypatch.setattr(inverse.sweep, "run_sweep", _fail("the sweep was started"))
+    monkeypatch.setattr(jaxmorph.inverse.cli, "_model", _fail("the inverse model was built"))
+    monkeypatch.setattr(jaxmorph.inverse.sweep, "run_sweep", _fail("the sweep was started"))
     monkeypatch.setattr("jaxmorph.verify.run_verification", _fail("the verification was started"))
 
 

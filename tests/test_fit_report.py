@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import jaxmorph  # noqa: F401
-import inverse.cli
-from inverse.fit import _identifiability
-from inverse.targets import load_target, read_points, read_targets, read_width_ratios, shape_summary
+import jaxmorph.inverse.cli
+from jaxmorph.inverse.fit import _identifiability
+from jaxmorph.inverse.targets import load_target, read_points, read_targets, read_width_ratios, shape_summary
 from jaxmorph.cli import main
 from jaxmorph.errors import ParameterError
 from jaxmorph.io import write_solution
@@ -235,14 +235,14 @@ def _fit_args(tmp_path, target, **kw):
 @pytest.mark.parametrize("kw, what", [(dict(max_steps=0), "--max-steps"), (dict(starts=0), "--starts"),
                                       (dict(lr=0.0), "--lr"), (dict(lr=-1.0), "--lr"), (dict(lr=float("nan")), "--lr")])
 def test_fit_arguments_checked_before_the_model(tmp_path, monkeypatch, kw, what):
-    monkeypatch.setattr(inverse.cli, "_model", lambda *a: pytest.fail("model built before the checks"))
+    monkeypatch.setattr(jaxmorph.inverse.cli, "_model", lambda *a: pytest.fail("model built before the checks"))
     p = _write(tmp_path, "t.csv", "metric,value\ntip_deflection,0.1\n")
     with pytest.raises(ParameterError, match=what):
-        inverse.cli.cmd_fit(_fit_args(tmp_path, p, **kw))
+        jaxmorph.inverse.cli.cmd_fit(_fit_args(tmp_path, p, **kw))
 
 
 def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(inverse.cli, "_model", lambda *a: pytest.fail("model built before the target was checked"))
+    monkeypatch.setattr(jaxmorph.inverse.cli, "_model", lambda *a: pytest.fail("model built before the target was checked"))
     p = _write(tmp_path, "t.csv", "metric,value,sigma\ntip_deflection,0.1,0\n")
     # the command line is refused: one line naming the file and the problem, exit 2
     assert main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(p), "--out",
@@ -250,12 +250,12 @@ def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch, cap
     err = capsys.readouterr().err
     assert err.startswith("jaxmorph fit: error: ") and "sigma" in err and str(p) in err and err.count("\n") == 1
     with pytest.raises(ParameterError, match="reference configuration"):
-        inverse.cli.cmd_fit(_fit_args(tmp_path, write_mesh(tmp_path / "ref.vtu", rectangle(2, 1))))
+        jaxmorph.inverse.cli.cmd_fit(_fit_args(tmp_path, write_mesh(tmp_path / "ref.vtu", rectangle(2, 1))))
 
 
 @pytest.fixture(scope="module")
 def bilayer_targets(tmp_path_factory):
-    from inverse.models import make_model
+    from jaxmorph.inverse.models import make_model
 
     m = make_model("bilayer2d", names=("lR", "lh"))
     v = m.metrics(jnp.array([0.9, 1.15]))

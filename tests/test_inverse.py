@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 import jaxmorph  # noqa: F401
-from inverse.fit import fit, metric_residual
-from inverse.models import Bilayer2D
-from inverse.params import StretchParams, parse_param_spec
-from inverse.sensitivity import sensitivity_matrix
-from inverse.sweep import parse_grid, read_results, run_sweep
-from inverse.targets import Target, chamfer, read_width_ratios
+from jaxmorph.inverse.fit import fit, metric_residual
+from jaxmorph.inverse.models import Bilayer2D
+from jaxmorph.inverse.params import StretchParams, parse_param_spec
+from jaxmorph.inverse.sensitivity import sensitivity_matrix
+from jaxmorph.inverse.sweep import parse_grid, read_results, run_sweep
+from jaxmorph.inverse.targets import Target, chamfer, read_width_ratios
 from jaxmorph.errors import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +52,7 @@ def test_parse_grid():
 _SLOW_SWEEP = textwrap.dedent("""
     import sys, time, jax, jax.numpy as jnp, numpy as np
     import jaxmorph
-    from inverse.sweep import parse_grid, run_sweep
+    from jaxmorph.inverse.sweep import parse_grid, run_sweep
     def slow(x):
         time.sleep(0.3)
         return x
@@ -115,7 +115,7 @@ def test_path_following_sweep_matches_cold_solves_and_records_failures(tmp_path,
 
 
 def test_boustrophedon_path_visits_grid_neighbours():
-    from inverse.sweep import path_order
+    from jaxmorph.inverse.sweep import path_order
 
     shape = (3, 4, 2)
     order = path_order(shape)
@@ -128,9 +128,9 @@ def test_boustrophedon_path_visits_grid_neighbours():
 _DASK_SWEEP = textwrap.dedent("""
     import json, os, signal, sys
     import jaxmorph
-    from inverse.sweep import ModelSpec, parse_grid, run_sweep
+    from jaxmorph.inverse.sweep import ModelSpec, parse_grid, run_sweep
     from distributed import Client, LocalCluster
-    from inverse.sweep import worker_env
+    from jaxmorph.inverse.sweep import worker_env
     if __name__ == "__main__":
         names, pts = parse_grid("lR=0.95:1.05:5,lh=1.0:1.04:6")
         spec = ModelSpec.of("bilayer2d", names)
@@ -216,7 +216,7 @@ def test_width_ratio_csv_and_chamfer(tmp_path):
 
 
 def test_dask_chains_one_per_worker_cut_into_tasks():
-    from inverse.sweep import _links, default_chunk_size
+    from jaxmorph.inverse.sweep import _links, default_chunk_size
 
     assert default_chunk_size(64, 2) == 32 and default_chunk_size(64, 1) == 64
     assert default_chunk_size(1000, 2) == 256  # long chains are cut (each chain starts cold)

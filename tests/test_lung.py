@@ -186,8 +186,8 @@ def test_lung_cli_writes_outputs_and_resumes(tmp_path, capsys):
 
 
 def test_inverse_sensitivity_through_the_lung_chain():
-    from inverse.models import make_model
-    from inverse.sensitivity import sensitivity_matrix
+    from jaxmorph.inverse.models import make_model
+    from jaxmorph.inverse.sensitivity import sensitivity_matrix
 
     model = make_model("lung", names=("beta", "D"),
                        params=LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY))

@@ -228,7 +228,7 @@ def plot_tube(mesh, u, values, path, title: str = "", station: float | None = No
 
 
 def sensitivity_heatmap(sens: dict, path) -> Path:
-    """Heat map of a normalised sensitivity matrix (``inverse.sensitivity.sensitivity_matrix``):
+    """Heat map of a normalised sensitivity matrix (``jaxmorph.inverse.sensitivity.sensitivity_matrix``):
     rows metrics, columns parameters, ∂ log m / ∂ log θ annotated in each cell."""
     m = _mpl()
     S = np.asarray(sens["normalised"], dtype=float)
