@@ -177,19 +177,32 @@ def _loss(res) -> float:
     return 0.5 * float(res @ res) if np.all(np.isfinite(res)) else np.inf
 
 
+def _start(w: WarmResidual, z0, history):
+    """The first evaluation of a fit: (z, residual, equilibrium, loss), accepted as the warm start
+    and recorded in ``history``; None where the forward solve fails there."""
+    z = jnp.asarray(z0)
+    res, u = w.evaluate(z)
+    loss = _loss(res)
+    if not np.isfinite(loss):
+        return None
+    w.accept(z, u)
+    history.append(loss)
+    return z, res, u, loss
+
+
+_FAILED_START = "forward solve failed at the start"
+
+
 def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_step=0.15,
                   ftol=1e-6, xtol=1e-7):
     """Levenberg-damped Gauss–Newton on ½‖r(z)‖². Stops at ``loss ≤ tol``, after two accepted
     steps in a row that lower the loss by less than ``ftol`` (relative) — the misfit's floor, e.g.
     a mesh mismatch between target and model — or a step shorter than ``xtol`` (in z, log λ), or
     when no damping gives a decrease. Returns (z, loss, reason)."""
-    z = jnp.asarray(z0)
-    res, u = w.evaluate(z)
-    loss = _loss(res)
-    if not np.isfinite(loss):
-        return z, loss, "forward solve failed at the start"
-    w.accept(z, u)
-    history.append(loss)
+    first = _start(w, z0, history)
+    if first is None:
+        return jnp.asarray(z0), np.inf, _FAILED_START
+    z, res, u, loss = first
     mu = mu0
     reason, flat = "max_steps", 0
     for _ in range(max_steps):
@@ -245,15 +258,12 @@ def _optax(w: WarmResidual, z0, method, max_steps, tol, history, lr, gtol=1e-10,
     equilibrium. Returns (best z, its loss, reason): Adam's iterates are not monotone, so the best
     one seen is returned, not the last."""
     opt = optax.adam(lr) if method == "adam" else optax.scale_by_lbfgs()
-    z = jnp.asarray(z0)
-    res, u = w.evaluate(z)
-    v = _loss(res)
-    if not np.isfinite(v):
-        return z, v, "forward solve failed at the start"
-    w.accept(z, u)
+    first = _start(w, z0, history)
+    if first is None:
+        return jnp.asarray(z0), np.inf, _FAILED_START
+    z, _, u, v = first
     _, g = w.value_and_grad(z, u)
     state = opt.init(z)
-    history.append(v)
     best = (z, v)
     reason = "max_steps"
     for _ in range(max_steps):
