@@ -42,8 +42,8 @@ def _bilayer(records):
     import numpy as np
 
     from jaxmorph.materials import NeoHookean
-    from jaxmorph.shell import fix, linear_response, shell_problem, strip, symmetry_plane
-    from jaxmorph.solve import solve
+    from jaxmorph.shell import fix, shell_problem, strip, symmetry_plane
+    from jaxmorph.solve import linear_response, solve
     from test_shell import _timoshenko
 
     H, L, de = 0.05, 1.0, 1e-3
@@ -76,8 +76,8 @@ def _bilayer(records):
 
 
 def _obstacle(records):
-    from jaxmorph.shell import linear_response
     from jaxmorph.scenarios import shells as sp
+    from jaxmorph.solve import linear_response
 
     cases = [("scordelis_lo", sp.scordelis_lo_problem, 0.3024, 0.02, (4, 8, 16, 32)),
              ("pinched_cylinder", sp.pinched_cylinder_problem, 1.8248e-5, 0.05, (8, 16, 32)),

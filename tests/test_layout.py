@@ -133,3 +133,42 @@ def test_every_package_is_installed():
     packages = {m for m, (_, is_pkg) in _modules().items() if is_pkg}
     assert listed == packages, f"missing {sorted(packages - listed)}, extra {sorted(listed - packages)}"
     assert cfg["package-dir"] == {"jaxmorph.inverse": "inverse"}
+
+
+def _is_hook(func) -> bool:
+    """A documented optional hook: a body of only a docstring, ``pass`` or ``return <literal>``."""
+    import inspect
+    import textwrap
+
+    try:
+        body = ast.parse(textwrap.dedent(inspect.getsource(func))).body[0].body
+    except (OSError, TypeError):
+        return False
+    body = [s for s in body if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
+    return all(isinstance(s, ast.Pass) or (isinstance(s, ast.Return) and (
+        s.value is None or isinstance(s.value, (ast.Constant, ast.Dict, ast.List, ast.Tuple))
+        and not any(isinstance(n, ast.Name) for n in ast.walk(s.value)))) for s in body)
+
+
+def test_no_concrete_method_is_overridden():
+    """A subclass fills abstract methods and optional hooks; it never replaces a base class's
+    working code (the base's behaviour would then depend on which subclass it is)."""
+    import importlib
+    import inspect
+
+    bad = []
+    for name in sorted(_modules()):
+        for cname, cls in vars(importlib.import_module(name)).items():
+            if not inspect.isclass(cls) or cls.__module__ != name:
+                continue
+            for attr, obj in vars(cls).items():
+                if attr.startswith("__") or not (callable(obj) or isinstance(obj, property)):
+                    continue
+                base = next((b for b in cls.__mro__[1:] if attr in vars(b)), None)
+                if base is None or not base.__module__.startswith("jaxmorph"):
+                    continue
+                f = vars(base)[attr]
+                f = f.fget if isinstance(f, property) else f
+                if not getattr(f, "__isabstractmethod__", False) and not _is_hook(f):
+                    bad.append(f"{name}.{cname}.{attr} overrides {base.__module__}.{base.__qualname__}.{attr}")
+    assert not bad, "\n".join(bad)

@@ -16,10 +16,10 @@ import jaxmorph  # noqa: F401
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.materials import MooneyRivlin, NeoHookean
 from jaxmorph.shell import (ShellMesh, blend_isotropic, capped_tube, clamp, cylinder, fix, hemisphere,
-                            linear_response, plate, point_load, pole_weight, pressure, shell_frames, shell_problem,
+                            plate, point_load, pole_weight, pressure, shell_frames, shell_problem,
                             strip, symmetry_plane)
 from jaxmorph.shell.extrude import extrude_tets
-from jaxmorph.solve import NewtonOptions, solve
+from jaxmorph.solve import NewtonOptions, linear_response, solve
 
 MAT = NeoHookean.from_E_nu(1.0, 0.3)
 

@@ -3,7 +3,7 @@ small-load problems of the Scordelis–Lo roof, the pinched cylinder and the pin
 
 Each ``*_problem(n)`` returns ``(mesh, problem, measure)`` with ``measure(u_free)`` the
 displacement compared with the reference value (from ``shared/design/SHELL.md``) under
-:func:`jaxmorph.shell.linear_response`.
+:func:`jaxmorph.solve.linear_response`.
 """
 
 from __future__ import annotations

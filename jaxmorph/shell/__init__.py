@@ -14,10 +14,10 @@ from jaxmorph.shell.extrude import extrude_tets
 from jaxmorph.shell.generators import capped_tube, cylinder, hemisphere, plate, strip, surface_from_map
 from jaxmorph.shell.growth import blend_isotropic, pole_weight
 from jaxmorph.shell.mesh import ShellMesh, angle_weighted_normals
-from jaxmorph.shell.problem import ShellProblem, linear_response, shell_problem
+from jaxmorph.shell.problem import ShellProblem, shell_problem
 
 __all__ = ["ShellMesh", "surface_from_map", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
            "angle_weighted_normals", "extrude_tets", "ShellQuadrature", "shell_quadrature", "thickness_rule",
            "shell_frames", "ShellProblem", "shell_problem", "clamp", "symmetry_plane", "fix", "PointLoad",
-           "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure", "linear_response",
+           "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure",
            "blend_isotropic", "pole_weight"]

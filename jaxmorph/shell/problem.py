@@ -29,9 +29,9 @@ from jaxmorph.shell.element import (ShellQuadrature, cell_jacobians, deformation
 from jaxmorph.shell.growth import frame_array, stretch_array
 from jaxmorph.shell.mesh import ShellMesh
 from jaxmorph.solve.assembly import reduced_pattern
-from jaxmorph.solve.problem import ElementProblem, EnergyProblem
+from jaxmorph.solve.problem import ElementProblem
 
-__all__ = ["ShellProblem", "shell_problem", "linear_response"]
+__all__ = ["ShellProblem", "shell_problem"]
 
 
 def _layer_materials(material, n_cells: int, layer_of_point: np.ndarray) -> Material:
@@ -157,6 +157,12 @@ class ShellProblem(ElementProblem):
         C = jax.vmap(lambda m, *a: jax.hessian(m.reference_energy)(*a))(mat, F, Gi, dG)  # (P, i, K, j, L)
         return C, self.weights * detJ, b
 
+    def self_intersections(self, u_full) -> int:
+        """0: :func:`~jaxmorph.solve.solve` does not test shells. Their surfaces are tested by
+        :func:`jaxmorph.mesh.intersection.shell_self_intersection`, which the lung study runs on the
+        reference body before the solve and on the deformed one after."""
+        return 0
+
     def energy_scale(self):
         """μ̄ × reference volume."""
         return jnp.mean(self.material.shear_modulus) * self.volume
@@ -245,36 +251,3 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
                         fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter),
                         volume=jnp.asarray(volume), area=jnp.asarray(area), layer=quad.layer, pattern=pattern,
                         order=int(order), n_points=mesh.n_points)
-
-
-@eqx.filter_jit
-def _rhs_and_tangent(problem, t, at_reference: bool):
-    u0 = jnp.zeros(problem.n_free)
-    return problem.residual(u0, t), problem.hessian_values(u0, jnp.zeros_like(t) if at_reference else t)
-
-
-def _spd_solver() -> str:
-    from jaxmorph.solve.linear import BACKENDS
-
-    return next((n for n in ("cholmod", "pardiso-spd") if n in BACKENDS), "auto")
-
-
-def linear_response(problem: EnergyProblem, t=1.0, linear_solver: str | None = None, tangent_at: str = "reference"):
-    """The small-load / small-strain (linearised) solution ``u = −K⁻¹ r(0; t)``.
-
-    ``tangent_at="reference"`` (default): K is the tangent of the *stress-free* reference
-    (growth and loads off, t = 0), i.e. linear elasticity with the growth as an eigenstrain —
-    what the small-strain references (Timoshenko's bilayer, the shell obstacle course) solve.
-    ``tangent_at="t"``: K at (u = 0, t), i.e. one Newton step from the reference, which includes
-    the geometric stiffness of the growth-induced pre-stress (not a linear theory).
-    ``linear_solver``: a backend name; default a Cholesky backend where installed (the
-    stress-free tangent is SPD once rigid modes are removed), else "auto".
-    """
-    from jaxmorph.solve.linsolve import linear_solve
-
-    if tangent_at not in ("reference", "t"):
-        raise ParameterError(f"tangent_at must be 'reference' or 't', got {tangent_at!r}")
-    t = jnp.asarray(t, jnp.float64)
-    g, data = _rhs_and_tangent(problem, t, tangent_at == "reference")
-    name = (_spd_solver() if tangent_at == "reference" else "auto") if linear_solver is None else linear_solver
-    return linear_solve(problem.pattern, name, data, -g)

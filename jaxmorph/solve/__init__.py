@@ -3,10 +3,12 @@ equilibrium, continuation in growth with Newton as corrector, is :mod:`~jaxmorph
 and its Python entry :func:`solve` (:mod:`~jaxmorph.solve.driver`); implicit differentiation is
 :mod:`~jaxmorph.solve.implicit`. Every linear solve goes through :func:`~jaxmorph.solve.linsolve.linear_solve`:
 the sparsity pattern and backend registry (:mod:`~jaxmorph.solve.linear`), the host direct solvers
-(:mod:`~jaxmorph.solve.backends`), JAX conjugate gradients (:mod:`~jaxmorph.solve.krylov`)."""
+(:mod:`~jaxmorph.solve.backends`), JAX conjugate gradients (:mod:`~jaxmorph.solve.krylov`). The linearised response of a model is
+:func:`~jaxmorph.solve.linearised.linear_response`."""
 
 from jaxmorph.solve.continuation import Continuation, Start
 from jaxmorph.solve.driver import SolveResult, StepRecord, solve
+from jaxmorph.solve.linearised import linear_response
 from jaxmorph.solve.newton import NewtonOptions, newton
 
-__all__ = ["Continuation", "NewtonOptions", "SolveResult", "Start", "StepRecord", "newton", "solve"]
+__all__ = ["Continuation", "NewtonOptions", "SolveResult", "Start", "StepRecord", "linear_response", "newton", "solve"]

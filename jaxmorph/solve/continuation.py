@@ -74,6 +74,9 @@ class Homotopy(EnergyProblem):
     def hessian_values(self, u_free, t=1.0):
         return self.at(t).hessian_values(u_free, self.time(t))
 
+    def self_intersections(self, u_full) -> int:
+        return self.end.self_intersections(u_full)  # one body: the end problem's
+
     def full_displacement(self, u_free, t=1.0):
         return self.at(t).full_displacement(u_free, self.time(t))
 

@@ -55,10 +55,10 @@ class EnergyProblem(eqx.Module):
     def residual(self, u_free, t=1.0):
         return jax.grad(self.energy)(u_free, t)
 
+    @abc.abstractmethod
     def self_intersections(self, u_full) -> int:
-        """How many pairs of boundary facets of the deformed body intersect (0 where a model has
-        no such check); :func:`jaxmorph.solve.solve` warns when it is not 0."""
-        return 0
+        """How many pairs of boundary facets of the deformed body intersect;
+        :func:`jaxmorph.solve.solve` warns when it is not 0."""
 
 
 def element_tangent(C: Float[Array, "Q i K j L"], w: Float[Array, " Q"],

@@ -17,6 +17,7 @@ Variants of a family differ by class data (:func:`variant`), never by overriding
 
 from __future__ import annotations
 
+import abc
 import hashlib
 import threading
 
@@ -47,7 +48,7 @@ def _digest(data: np.ndarray) -> bytes:
     return hashlib.sha1(data.tobytes()).digest()
 
 
-class HostBackend:
+class HostBackend(abc.ABC):
     """A checked direct solver for symmetric matrices on one :class:`~jaxmorph.solve.linear.SparsePattern`.
 
     ``solve(data, b)``: ``data`` the (nnz,) CSR values on the pattern, ``b`` (n,) or (n, m);
@@ -92,13 +93,13 @@ class HostBackend:
     def _analyze(self) -> None:
         """Symbolic analysis (ordering) of the fixed pattern; default: nothing to do."""
 
+    @abc.abstractmethod
     def _factor_values(self, data: np.ndarray) -> None:
         """Numeric factorisation of the (nnz,) CSR values (a private copy)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _raw_solve(self, b: np.ndarray) -> np.ndarray:
         """The held factors applied to ``b`` (n,) or (n, m), no checks."""
-        raise NotImplementedError
 
     def _perturbed(self) -> bool:
         """Whether the last factorisation replaced tiny pivots (static pivoting)."""
