@@ -460,3 +460,14 @@ def test_io_errors(tmp_path):
         read_mesh(tmp_path / "missing.vtu")
     with pytest.raises(MeshError, match="extension"):
         write_mesh(tmp_path / "m.stl", unit_square(1))
+
+
+def test_merge_points_groups_chains_and_keeps_first_appearance():
+    from jaxmorph.mesh import merge_points
+
+    # 0 ~ 3 ~ 5 form a chain (each within tol of the next, 0 and 5 farther apart), 2 ~ 4
+    pts = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [0.6e-3, 0, 0], [2, 0.5e-3, 0], [1.2e-3, 0, 0]])
+    inverse, first = merge_points(pts, 1e-3)
+    assert first.tolist() == [0, 1, 2]
+    assert inverse.tolist() == [0, 1, 2, 0, 2, 0]
+    assert np.array_equal(pts[first][inverse][[0, 3, 5]], np.zeros((3, 3)))

@@ -15,7 +15,7 @@ from jaxmorph.mesh.generators import (
     unit_square,
 )
 from jaxmorph.mesh.structured import to_quadratic
-from jaxmorph.mesh.quality import cell_quality, check_mesh, merge_coincident_nodes, orient_cells
+from jaxmorph.mesh.quality import cell_quality, check_mesh, merge_coincident_nodes, merge_points, orient_cells
 from jaxmorph.mesh.io import read_mesh, write_mesh
 from jaxmorph.mesh.topology import boundary_facets, facet_counts, unique_edges
 
@@ -30,7 +30,7 @@ __all__ = [
     "concentric_disk_map",
     "cylinder",
     "facet_counts",
-    "merge_coincident_nodes",
+    "merge_coincident_nodes", "merge_points",
     "orient_cells",
     "quarter_cylinder",
     "read_mesh",

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from jaxmorph.mesh.mesh import CELL_TYPES, Mesh
-from jaxmorph.mesh.structured import _Grid
+from jaxmorph.mesh.structured import StructuredGrid
 
 __all__ = ["rectangle", "unit_square", "box", "cylinder", "quarter_cylinder", "annulus", "tube"]
 
@@ -64,7 +64,7 @@ def rectangle(nx: int, ny: int, size: Sequence[float] = (1.0, 1.0), cell_type: s
     cell_type = _cell_type(cell_type, 2)
     x = origin[0] + np.linspace(0.0, Lx, nx + 1)
     y = origin[1] + np.linspace(0.0, Ly, ny + 1)
-    grid = _Grid([x, y])
+    grid = StructuredGrid([x, y])
     return grid.build(cell_type, {"left": [(0, 0)], "right": [(0, nx)],
                                   "bottom": [(1, 0)], "top": [(1, ny)]})
 
@@ -84,7 +84,7 @@ def box(nx: int, ny: int, nz: int, size: Sequence[float] = (1.0, 1.0, 1.0), cell
     n = [_count("nx", nx), _count("ny", ny), _count("nz", nz)]
     L = [_positive("size[%d]" % i, s) for i, s in enumerate(size)]
     cell_type = _cell_type(cell_type, 3)
-    grid = _Grid([origin[a] + np.linspace(0.0, L[a], n[a] + 1) for a in range(3)])
+    grid = StructuredGrid([origin[a] + np.linspace(0.0, L[a], n[a] + 1) for a in range(3)])
     preds = {}
     for a, ax in enumerate("xyz"):
         preds[f"{ax}min"] = [(a, 0)]
@@ -138,7 +138,7 @@ def cylinder(radius: float = 1.0, height: float = 2.0, n_radial: int = 4, n_axia
     s = np.linspace(-1.0, 1.0, 2 * nr + 1)
     s[nr] = 0.0
     half = (np.arange(2 * nr) < nr).astype(np.int64)  # mirror the split in the lower halves
-    grid = _Grid([s, s, np.linspace(0.0, H, nz + 1)], _cylinder_map(R),
+    grid = StructuredGrid([s, s, np.linspace(0.0, H, nz + 1)], _cylinder_map(R),
                  flips=[half, half, np.zeros(nz, dtype=np.int64)])
     side = [(0, 0), (0, 2 * nr), (1, 0), (1, 2 * nr)]
     return grid.build(cell_type, {"bottom": [(2, 0)], "top": [(2, nz)], "side": side})
@@ -155,7 +155,7 @@ def quarter_cylinder(radius: float = 1.0, height: float = 2.0, n_radial: int = 4
     nr, nz = _count("n_radial", n_radial), _count("n_axial", n_axial)
     cell_type = _cell_type(cell_type, 3)
     s = np.linspace(0.0, 1.0, nr + 1)
-    grid = _Grid([s, s, np.linspace(0.0, H, nz + 1)], _cylinder_map(R))
+    grid = StructuredGrid([s, s, np.linspace(0.0, H, nz + 1)], _cylinder_map(R))
     return grid.build(cell_type, {"x0": [(0, 0)], "y0": [(1, 0)], "bottom": [(2, 0)],
                                   "top": [(2, nz)], "side": [(0, nr), (1, nr)]})
 
@@ -203,7 +203,7 @@ def _polar(ref):
     return out
 
 
-def _layer_regions(grid: _Grid, cum, names):
+def _layer_regions(grid: StructuredGrid, cum, names):
     """Per-layer cell regions (by the cell's radial grid index)."""
     ir = grid.axis_idx[0].min(axis=1)
     layer = np.searchsorted(cum, ir, side="right")
@@ -224,7 +224,7 @@ def annulus(r_inner: float, layer_thicknesses: Sequence[float], n_theta: int,
     r, cum, names = _layers(r_inner, layer_thicknesses, n_per_layer, layer_names)
     th, full = _theta(theta_range, n_theta)
     cell_type = _cell_type(cell_type, 2)
-    grid = _Grid([r, th], _polar, wrap=1 if full else None)
+    grid = StructuredGrid([r, th], _polar, wrap=1 if full else None)
     nr, nt = len(r) - 1, len(th) - 1
     preds = {"inner": [(0, 0)], "outer": [(0, nr)]}
     if not full:
@@ -246,7 +246,7 @@ def tube(r_inner: float, layer_thicknesses: Sequence[float], length: float, n_th
     th, full = _theta(theta_range, n_theta)
     L, nz = _positive("length", length), _count("n_axial", n_axial)
     cell_type = _cell_type(cell_type, 3)
-    grid = _Grid([r, th, np.linspace(0.0, L, nz + 1)], _polar, wrap=1 if full else None)
+    grid = StructuredGrid([r, th, np.linspace(0.0, L, nz + 1)], _polar, wrap=1 if full else None)
     nr, nt = len(r) - 1, len(th) - 1
     preds = {"inner": [(0, 0)], "outer": [(0, nr)], "bottom": [(2, 0)], "top": [(2, nz)]}
     if not full:

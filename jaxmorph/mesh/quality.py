@@ -13,7 +13,7 @@ from jaxmorph.errors import MeshError, MeshWarning
 from jaxmorph.mesh.mesh import Mesh
 from jaxmorph.mesh.topology import n_vertices, p1_signed_volumes
 
-__all__ = ["check_mesh", "cell_quality", "merge_coincident_nodes", "orient_cells"]
+__all__ = ["check_mesh", "cell_quality", "merge_coincident_nodes", "merge_points", "orient_cells"]
 
 _SHOW = 8  # how many offending indices a message lists
 #: |coordinates| and extents within [1/_RANGE, _RANGE]: volumes (~ extent^3) and their squares
@@ -211,6 +211,14 @@ def _first_copies(pts: np.ndarray, tol: float) -> np.ndarray:
     first = np.full(label.max() + 1, N)
     np.minimum.at(first, label, np.arange(N))
     return first[label]
+
+
+def merge_points(points: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points within ``tol`` of each other (transitively) merged: ``(inverse, first)``, where
+    ``first`` (M,) indexes the kept representatives (the lowest index of each group, in order)
+    and ``inverse`` (N,) gives each point's position among them."""
+    first, inverse = np.unique(_first_copies(np.asarray(points, np.float64), tol), return_inverse=True)
+    return inverse.ravel(), first
 
 
 def merge_coincident_nodes(mesh: Mesh, tol: float | None = None) -> Mesh:

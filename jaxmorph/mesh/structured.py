@@ -25,7 +25,7 @@ from jaxmorph.mesh.topology import (
     simplex_kind,
 )
 
-__all__ = ["to_quadratic"]
+__all__ = ["StructuredGrid", "to_quadratic"]
 
 _LINEAR = {2: "tri3", 3: "tet4"}
 _QUAD = {"tri3": "tri6", "tet4": "tet10"}
@@ -81,7 +81,7 @@ def _kuhn_split(counts: Sequence[int], flips: Sequence[np.ndarray] | None = None
     return idx.reshape(-1, dim + 1, dim)
 
 
-class _Grid:
+class StructuredGrid:
     """A structured grid: per-axis node coordinates, an optional periodic axis, a map to space."""
 
     def __init__(self, coords: Sequence[np.ndarray], mapping: Callable | None = None,

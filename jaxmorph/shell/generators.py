@@ -14,33 +14,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from jaxmorph.mesh.quality import merge_points
 from jaxmorph.shell.mesh import TRI6_EDGES, ShellMesh
 
 __all__ = ["surface_from_map", "grid_coords", "plate", "strip", "cylinder", "capped_tube", "hemisphere"]
-
-
-def _merge(points: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """Representative index of each point (coincident points within ``tol`` merged), and the
-    unique representatives in order of first appearance."""
-    from scipy.spatial import cKDTree
-
-    n = points.shape[0]
-    parent = np.arange(n)
-    pairs = cKDTree(points).query_pairs(tol, output_type="ndarray")
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, j in pairs:
-        ri, rj = find(i), find(j)
-        if ri != rj:
-            parent[max(ri, rj)] = min(ri, rj)
-    root = np.array([find(i) for i in range(n)])
-    uniq, first, inv = np.unique(root, return_index=True, return_inverse=True)
-    return inv.ravel(), first
 
 
 def grid_coords(bounds, n, grading=None) -> np.ndarray:
@@ -103,7 +80,7 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
     S = np.concatenate([V, np.stack(mids, 1)], axis=1).reshape(-1, 2)  # (6E, 2)
     X = np.asarray(position(S), float)
     scale = float(np.max(np.ptp(X, axis=0)))
-    inv, first = _merge(X, 1e-9 * scale)
+    inv, first = merge_points(X, 1e-9 * scale)
     points, params = X[first], S[first]
     nrm = np.asarray(normal(params), float)
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)

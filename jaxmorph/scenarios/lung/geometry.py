@@ -35,9 +35,9 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from jaxmorph.errors import MeshError, ParameterError
-from jaxmorph.mesh import Mesh, check_mesh, to_quadratic
-from jaxmorph.mesh.structured import _Grid
-from jaxmorph.shell.generators import _merge, surface_from_map
+from jaxmorph.mesh import Mesh, check_mesh, merge_points, to_quadratic
+from jaxmorph.mesh.structured import StructuredGrid
+from jaxmorph.shell.generators import surface_from_map
 from jaxmorph.shell.mesh import ShellMesh
 
 __all__ = ["CASES", "LungCase", "LungGeometry", "LungResolution", "RESOLUTIONS", "roi_mesh", "epithelium_mesh",
@@ -321,14 +321,14 @@ def roi_mesh(geom: LungGeometry, res: LungResolution | str = "coarse", quadratic
     """
     res = RESOLUTIONS[res] if isinstance(res, str) else res
     th, s, rho, i_corner = geom.grid(res)
-    grid = _Grid([th, s, rho])
+    grid = StructuredGrid([th, s, rho])
     nt, nr = len(th) - 1, len(rho) - 1
     preds = {"epithelium": [(2, 0)], "outer": [(2, nr)], "bottom": [(1, 0)], "symmetry": [(0, 0), (0, nt)]}
     lin = grid.build("tet4", preds)
     ref = np.asarray(lin.points)  # reference (θ, s, ρ) of every vertex
     X = geom.mesenchyme_map(ref)
     scale = float(np.max(np.ptp(X, axis=0)))
-    inv, first = _merge(X, 1e-9 * scale)  # the pole line collapses over θ
+    inv, first = merge_points(X, 1e-9 * scale)  # the pole line collapses over θ
     cells = inv[np.asarray(lin.cells)]
     ok = np.array([len(set(c)) == 4 for c in cells.tolist()])
     cells = cells[ok]
