@@ -71,3 +71,30 @@ def test_grad_inside_jit_equals_eager():
     g_jit = jax.jit(jax.grad(f))(THETA)
     g = jax.grad(f)(THETA)
     np.testing.assert_allclose(np.asarray(g_jit), np.asarray(g), rtol=1e-9)
+
+
+def test_shell_reference_geometry_is_differentiable():
+    """The shell computes its geometry in JAX from the midsurface points, normals and
+    thicknesses, so the equilibrium's derivative in a thickness scale agrees with central
+    differences (the solid's geometry is precomputed: its ``points`` carry none; module docstring)."""
+    from jaxmorph.shell import fix as shell_fix
+    from jaxmorph.shell import shell_problem, strip, symmetry_plane
+
+    m = strip(0.5, 0.05, 8, 1, 0.05)
+    o = m.nearest_node((0.0, 0.0, 0.0))
+    bcs = [symmetry_plane("xmin", 0), symmetry_plane("ymin", 1), shell_fix([o], 0, 2)]
+    # a bilayer through the thickness: the lower half grows 2 % along the strip, so it curls
+    stretch = lambda X, z, lay: np.stack(np.broadcast_arrays(1.0, np.where(z < 0, 1.02, 1.0)[None, None, :], 1.0),
+                                         -1) * np.ones(X.shape[:-1] + (1,))
+    p = shell_problem(m, NeoHookean.from_E_nu(1.0, 0.0), bcs, order=2, axis=(1.0, 0.0, 0.0), stretches=stretch)
+    end = int(np.argmax(m.points[:, 0]))
+
+    def lift(s):  # the free end's rise for thicknesses scaled by s
+        q = eqx.tree_at(lambda z: z.thickness, p, p.thickness * s)
+        return q.full_displacement(equilibrium(q, opts=OPTS))[end, 2]
+
+    s0, h = jnp.asarray(1.0), 1e-5
+    _, d = jax.jvp(lift, (s0,), (jnp.asarray(1.0),))
+    fd = (float(lift(s0 + h)) - float(lift(s0 - h))) / (2 * h)
+    assert abs(fd) > 1e-3 * abs(float(lift(s0)))  # the thickness matters: a thinner strip curls more
+    np.testing.assert_allclose(float(d), fd, rtol=1e-5)

@@ -13,10 +13,13 @@ The primal is the same continuation as :func:`jaxmorph.solve.solve`
 (:class:`~jaxmorph.solve.continuation.Start`). The path is not differentiated: a hyperelastic
 equilibrium does not depend on how it was reached (away from bifurcations).
 
-What is differentiable: every float array leaf of the problem — stretch ratios, growth frames,
-material parameters, prescribed displacement values. The element geometry (``dNdX``, ``wdet``)
-is precomputed from the reference coordinates in numpy, so the reference ``points`` leaf does
-not carry derivatives into the energy (its tangent is zero): shape derivatives are not offered.
+What is differentiable: every float array leaf the energy reads — stretch ratios, growth frames,
+material parameters, prescribed displacement values, the shell's loads. Reference geometry:
+the shell computes its geometry in JAX from its ``points``, ``normals`` and ``thickness``
+leaves, so those carry derivatives (growth frames and the ``volume``/``area`` scales, computed
+when the problem is built, do not follow them). The solid's element geometry (``dNdX``,
+``wdet``) is precomputed from the reference coordinates in numpy, so its ``points`` leaf has a
+zero tangent: solid shape derivatives are not offered.
 """
 
 from __future__ import annotations
