@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph.solid import deformation_gradient
+from jaxmorph.solid import point_deformation_gradients
 
 __all__ = ["cell_means", "cell_principal_stresses", "max_principal_stress", "solution_fields", "vtu_cell_data"]
 
@@ -25,7 +25,7 @@ def cell_means(problem, u_full):
     ue = jnp.asarray(u_full)[problem.cells]
 
     def one(ue, dNdX, wdet, mat, Gi, dG):
-        F = deformation_gradient(ue, dNdX)
+        F = point_deformation_gradients(ue, dNdX, mat, Gi, dG, problem.plane)
         sig = jax.vmap(mat.cauchy)(F, Gi, dG)
         w = wdet / jnp.sum(wdet)
         J = jnp.linalg.det(F)

@@ -1,6 +1,8 @@
-"""The continuum morphoelastic energy over plane-strain triangles and tetrahedra.
+"""The continuum morphoelastic energy over triangles (plane strain or plane stress) and tetrahedra.
 
-``Π(u; θ) = Σ_e Σ_q w_q det(J0) · det(G) · W(F G⁻¹)``, ``F = I + ∂u/∂X`` (plane strain: F₃₃ = 1).
+``Π(u; θ) = Σ_e Σ_q w_q det(J0) · det(G) · W(F G⁻¹)``, ``F = I + ∂u/∂X``. In 2D, plane strain
+sets F₃₃ = 1; plane stress takes at each point the F₃₃ = λ₃ that minimises the energy density
+(σ₃₃ = 0, :mod:`jaxmorph.materials.plane`), Π then being per unit reference *thickness*.
 A :class:`SolidProblem` holds everything the energy needs as a pytree (arrays are leaves, so
 ``jax.grad``/``vmap`` over material or growth parameters compose); the solver in
 :mod:`jaxmorph.solve` only sees ``energy``, ``hessian_values`` and the pattern.
@@ -21,6 +23,7 @@ from jaxmorph.elements import element_geometry
 from jaxmorph.errors import ParameterError
 from jaxmorph.growth import Growth, cartesian_frames
 from jaxmorph.materials import Material, per_cell
+from jaxmorph.materials.plane import plane_stress_energy, plane_stress_log_stretch
 from jaxmorph.mesh import Mesh, check_mesh
 from jaxmorph.solve.assembly import reduced_pattern
 from jaxmorph.solve.problem import ElementProblem
@@ -37,6 +40,30 @@ def _lift(Hd: Float[Array, "Q d d"]) -> Float[Array, "Q 3 3"]:
 def deformation_gradient(ue: Float[Array, "k d"], dNdX: Float[Array, "Q k d"]) -> Float[Array, "Q 3 3"]:
     """F = I + Σ_a u_a ⊗ ∇N_a at each quadrature point, lifted to 3×3."""
     return jnp.eye(3) + _lift(jnp.einsum("ai,qaj->qij", ue, dNdX))
+
+
+#: the 2D readings of the out-of-plane direction
+PLANES = ("strain", "stress")
+
+
+def point_deformation_gradients(ue: Float[Array, "k d"], dNdX: Float[Array, "Q k d"], mat: Material,
+                                Ginv: Float[Array, "Q 3 3"], detG: Float[Array, " Q"],
+                                plane: str = "strain") -> Float[Array, "Q 3 3"]:
+    """The full 3×3 F at the quadrature points of one cell: :func:`deformation_gradient`, with
+    F₃₃ the plane-stress stretch λ₃ (σ₃₃ = 0) when ``plane == "stress"`` in 2D."""
+    F = deformation_gradient(ue, dNdX)
+    if plane == "strain" or ue.shape[-1] == 3:
+        return F
+    lam3 = jnp.exp(jax.vmap(plane_stress_log_stretch, in_axes=(0, 0, 0, None))(F[:, :2, :2], Ginv, detG, mat))
+    return F.at[:, 2, 2].set(lam3)
+
+
+def _density(plane: str, d: int):
+    """ψ(F_d, G⁻¹, det G, material) per unit reference volume as a function of the in-plane block
+    F_d (d×d) of F: plane strain/3D embed it with F₃₃ = 1 (2D), plane stress minimises over F₃₃."""
+    if plane == "stress" and d == 2:
+        return plane_stress_energy
+    return lambda Fd, Gi, dG, mat: mat.reference_energy(jnp.eye(3) + _lift(Fd - jnp.eye(d)), Gi, dG)
 
 
 def _per_point(name: str, value, E: int, Q: int, tail: tuple) -> jnp.ndarray:
@@ -66,6 +93,7 @@ class SolidProblem(ElementProblem):
     dNdX: Float[Array, "E Q k d"]  # physical shape-function gradients at the quadrature points
     wdet: Float[Array, "E Q"]  # quadrature weight × det J0: reference volume per point
     dim: int = eqx.field(static=True)
+    plane: str = eqx.field(static=True, default="strain")  # 2D: "strain" (F₃₃ = 1) or "stress" (σ₃₃ = 0)
 
     @property
     def dofs_per_node(self) -> int:
@@ -86,7 +114,11 @@ class SolidProblem(ElementProblem):
         return (u_full[self.cells], self.dNdX, self.wdet, self.material, Ginv, detG)
 
     def _element_energy(self, ue, dNdX, wdet, mat, Ginv, detG):
-        F = deformation_gradient(ue, dNdX)
+        if self.plane == "stress" and self.dim == 2:
+            Fd = jnp.eye(2) + jnp.einsum("ai,qaj->qij", ue, dNdX)
+            psi = jax.vmap(plane_stress_energy, in_axes=(0, 0, 0, None))(Fd, Ginv, detG, mat)
+            return jnp.sum(wdet * psi)
+        F = deformation_gradient(ue, dNdX)  # plane strain and 3D: unchanged code path
         psi = jax.vmap(mat.reference_energy)(F, Ginv, detG)
         return jnp.sum(wdet * psi)
 
@@ -100,12 +132,9 @@ class SolidProblem(ElementProblem):
         Hessian per point) contracted with the shape-function gradients."""
         u, dN, w, mat, Gi, dG = args
         d = u.shape[-1]
-
-        def psi(Fd, Gi, dG, mat):  # energy density as a function of the in-plane block of F
-            return mat.reference_energy(jnp.eye(3) + _lift(Fd - jnp.eye(d)), Gi, dG)
-
         Fd = jnp.eye(d) + jnp.einsum("ai,qaj->qij", u, dN)
-        C = jax.vmap(jax.hessian(psi), in_axes=(0, 0, 0, None))(Fd, Gi, dG, mat)  # (Q,i,K,j,L)
+        # plane stress: exact, ψ_ps's λ₃ being differentiated by the implicit function theorem
+        C = jax.vmap(jax.hessian(_density(self.plane, d)), in_axes=(0, 0, 0, None))(Fd, Gi, dG, mat)  # (Q,i,K,j,L)
         return C, w, dN
 
     def self_intersections(self, u_full) -> int:
@@ -125,7 +154,8 @@ class SolidProblem(ElementProblem):
 
 
 def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
-                  stretches=None, frames=None, quad_degree: int | None = None) -> SolidProblem:
+                  stretches=None, frames=None, quad_degree: int | None = None,
+                  plane: str = "strain") -> SolidProblem:
     """Assemble a :class:`SolidProblem`.
 
     Args:
@@ -135,7 +165,11 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
         stretches: growth stretch ratios, (3,), (E, 3) or (E, Q, 3); default no growth.
         frames: growth frames, (3, 3), (E, 3, 3) or (E, Q, 3, 3); default the global axes.
         quad_degree: quadrature degree (default: the element's).
+        plane: 2D only: ``"strain"`` (F₃₃ = 1, the default) or ``"stress"`` (F₃₃ = λ₃ with
+            σ₃₃ = 0 at every point: a thin free sheet; the growth's 33 stretch still applies).
     """
+    if plane not in PLANES:
+        raise ParameterError(f"plane must be one of {PLANES}, got {plane!r}")
     check_mesh(mesh)  # NaN points, bad indices, unreferenced points, inverted/degenerate cells
     geo = element_geometry(mesh, quad_degree)
     E, Q = geo.wdet.shape
@@ -153,4 +187,4 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
         wdet=jnp.asarray(geo.wdet), material=per_cell(material, E), growth=growth,
         free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
         fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter), pattern=pattern,
-        dim=mesh.dim, n_points=mesh.n_points)
+        dim=mesh.dim, n_points=mesh.n_points, plane=plane)
