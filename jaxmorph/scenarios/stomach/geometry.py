@@ -90,7 +90,7 @@ def section_mesh(params: Stomach2DParams) -> tuple[Mesh, dict]:
     lo, hi = np.radians(params.liver_theta_deg)
     keep = np.ones(m.n_cells, bool)
     liver = np.asarray(m.regions["liver"])
-    keep[liver] = (th_c[liver] >= lo) & (th_c[liver] <= hi)
+    keep[liver] = (th_c[liver] >= lo) & (th_c[liver] <= hi) & (params.liver != "absent")
     P, cells, new_id = _keep_cells(m, keep)
     # map the polar grid to the concentric ellipses
     r = np.hypot(P[:, 0], P[:, 1])
@@ -116,7 +116,25 @@ def section_mesh(params: Stomach2DParams) -> tuple[Mesh, dict]:
     on_liver = np.all(np.abs(r[fac] - (R_s + t_l)) < 1e-9 * R_s, axis=1)
     facets = {"lumen": fac[on_lumen], "outer": fac[~on_lumen], "liver_outer": fac[on_liver]}
     mesh = Mesh(X, cells, m.cell_type, regions, facets, "um")
-    return mesh, _section_landmarks(params, r, th, R_s, wall)
+    marks = _section_landmarks(params, r, th, R_s, wall)
+    marks["wall_frames"] = _wall_frames(P[cells[:, :3]].mean(axis=1), R_s, a, b)
+    return mesh, marks
+
+
+def _wall_frames(centroids: np.ndarray, R_s: float, a: float, b: float) -> np.ndarray:
+    """Per cell (E, 3, 3), columns: the wall's tangent, its outward normal and the out-of-plane
+    axis, at the cell's vertex centroid (polar-grid coordinates (E, 2), before the elliptical
+    map). The cell lies on the ellipse of semi-axes (a − d, b − d), d = R_s − r its depth; the
+    normal of x²/A² + y²/B² = 1 at (A cos θ, B sin θ) is ∝ (cos θ / A, sin θ / B)."""
+    th = np.arctan2(centroids[:, 1], centroids[:, 0])
+    d = R_s - np.hypot(centroids[:, 0], centroids[:, 1])
+    n = np.stack([np.cos(th) / (a - d), np.sin(th) / (b - d)], axis=1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    Q = np.zeros((len(th), 3, 3))
+    Q[:, :2, 0] = np.stack([n[:, 1], -n[:, 0]], axis=1)  # (tangent, normal, z) right-handed
+    Q[:, :2, 1] = n
+    Q[:, 2, 2] = 1.0
+    return Q
 
 
 def _section_landmarks(params: Stomach2DParams, r, th, R_s: float, wall: float) -> dict:
@@ -143,4 +161,5 @@ def _section_landmarks(params: Stomach2DParams, r, th, R_s: float, wall: float) 
     arcs = {"left": (np.array([node(0.0, math.pi - 2 * math.pi * k / n) for k in arc]), 1.0),
             "right": (np.array([node(0.0, 2 * math.pi * k / n) for k in arc]), -1.0)}
     return dict(walls=walls, midline_pairs=pairs, arcs=arcs, pin_dorsal=node(0.0, math.pi / 2),
-                pin_ventral=node(wall, -math.pi / 2))
+                pin_ventral=node(wall, -math.pi / 2), pin_right_outer=node(0.0, 0.0),
+                pin_right_lumen=node(wall, 0.0))

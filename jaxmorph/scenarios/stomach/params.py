@@ -9,7 +9,7 @@ from typing import ClassVar
 from jaxmorph.errors import ParameterError
 from jaxmorph.scenarios.checks import check_material, check_positive_fields
 
-__all__ = ["Resolution", "Resolution2D", "RESOLUTIONS", "RESOLUTIONS_2D", "Stomach3DParams", "Stomach2DParams",
+__all__ = ["Resolution", "Resolution2D", "RESOLUTIONS", "RESOLUTIONS_2D", "Stomach3DParams", "Stomach2DParams", "CHOICES_2D",
            "validate_params3d", "validate_params2d"]
 
 
@@ -114,7 +114,35 @@ class Stomach3DParams(_NamedResolution):
 
 @dataclass(frozen=True)
 class Stomach2DParams(_NamedResolution):
-    """Assumed geometry (µm) and material (Pa) of the 2D section; see :mod:`.section2d`."""
+    """Assumed geometry (µm) and material (Pa) of the 2D section, and every modelling choice the
+    thesis leaves open (see :mod:`.section2d`); defaults are the reading the runner always used.
+
+    Geometry: ``width`` × ``height`` ellipse (the thesis's "approximately 200 by 400 µm");
+    ``t_endoderm`` 40 µm > ``t_mesoderm`` 20 µm (the endoderm is the larger tissue, thesis
+    Fig. 4.7), the outer ``t_boundary`` of the mesoderm being the boundary layer of Fig. 4.5.
+
+    Modelling choices (each a reading the excerpt does not fix):
+
+    - ``plane``: ``"strain"`` (F₃₃ = 1: a thin slice of a long organ whose axial length is held —
+      the default, as the stomach is a tube much longer than its section is wide) or
+      ``"stress"`` (σ₃₃ = 0: a free thin sheet; the out-of-plane stretch adapts).
+    - ``liver``: ``"glued"`` (the liver cap shares nodes with the mesoderm over
+      ``liver_theta_deg``, modulus ``E_liver``) or ``"absent"`` (no liver cells). A liver that
+      touches but slides is not modelled (it needs contact).
+    - ``liver_support``: ``"free"`` (only the rigid-motion pins) or ``"clamped"`` (the liver's
+      outer edge fixed: the liver anchored to the body wall); clamped needs ``liver="glued"``.
+    - ``pins``: which nodes remove the rigid motions when ``liver_support="free"``:
+      ``"dorsal-ventral"`` (mid-dorsal outer node u = 0, mid-ventral lumen node u_x = 0) or
+      ``"right-lateral"`` (the right wall's outer node u = 0 and lumen node u_y = 0). Both are
+      statically determinate, so they carry no load and the measures (rigid-invariant) agree.
+    - ``growth_mode``: ``"isotropic"`` (G = λ in both in-plane directions), ``"circumferential"``
+      (λ along the wall, 1 through its thickness) or ``"thickness"`` (1 along the wall, λ through
+      it), in the frame of the concentric ellipses (tangent, outward normal).
+    - ``out_of_plane_growth``: also λ along the organ's axis (G₃₃ = λ) instead of 1.
+    - What "curve" is measured on is not a parameter of the model: every run reports both the
+      section's midline curvature (turning angle) and the left wall's own convexity change
+      (within ±``wall_arc_deg`` of y = 0), and the verdicts are given by each.
+    """
 
     _RESOLUTIONS: ClassVar[dict] = RESOLUTIONS_2D
     _RESOLUTION_TYPE: ClassVar[type] = Resolution2D
@@ -134,7 +162,21 @@ class Stomach2DParams(_NamedResolution):
     out_of_plane_growth: bool = False
     liver_support: str = "free"  # "free" (statically determinate pins only) or "clamped" (liver's outer edge fixed)
     wall_arc_deg: float = 45.0  # half-angle of the lateral wall arcs whose own curvature is measured
+    plane: str = "strain"  # "strain" (F33 = 1) or "stress" (sigma33 = 0)
+    liver: str = "glued"  # or "absent"
+    pins: str = "dorsal-ventral"  # or "right-lateral"
+    growth_mode: str = "isotropic"  # or "circumferential", "thickness"
     resolution: str | Resolution2D = "coarse"
+
+
+#: the allowed values of the 2D model's named choices (the first is the default)
+CHOICES_2D: dict[str, tuple[str, ...]] = {
+    "plane": ("strain", "stress"),
+    "liver": ("glued", "absent"),
+    "liver_support": ("free", "clamped"),
+    "pins": ("dorsal-ventral", "right-lateral"),
+    "growth_mode": ("isotropic", "circumferential", "thickness"),
+}
 
 
 def validate_params3d(params: Stomach3DParams) -> None:
@@ -165,5 +207,9 @@ def validate_params2d(params: Stomach2DParams) -> None:
         raise ParameterError(f"stomach2d: layer thicknesses must satisfy 0 < t_boundary < t_mesoderm and "
                              f"t_endoderm + t_mesoderm < half the width ({0.5 * min(params.width, params.height)} µm)")
     check_material("stomach2d", params.nu, params.material)
-    if params.liver_support not in ("free", "clamped"):
-        raise ParameterError(f"stomach2d: liver_support must be 'free' or 'clamped', got {params.liver_support!r}")
+    for name, allowed in CHOICES_2D.items():
+        if getattr(params, name) not in allowed:
+            raise ParameterError(f"stomach2d: {name} must be one of {', '.join(map(repr, allowed))}, "
+                                 f"got {getattr(params, name)!r}")
+    if params.liver_support == "clamped" and params.liver == "absent":
+        raise ParameterError("stomach2d: liver_support 'clamped' needs liver 'glued' (it fixes the liver's outer edge)")

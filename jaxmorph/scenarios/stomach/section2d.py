@@ -47,7 +47,8 @@ from jaxmorph.scenarios.stomach.model import material_law
 from jaxmorph.scenarios.stomach.params import Stomach2DParams
 from jaxmorph.solid import solid_problem
 
-__all__ = ["Case2D", "LAMBDA", "STUDIES", "WALL_CURVATURE_TOL", "compare_with_thesis", "resolve_study",
+__all__ = ["Case2D", "LAMBDA", "STUDIES", "WALL_CURVATURE_TOL", "compare_with_thesis", "growth_stretches",
+           "resolve_study",
            "Stomach2DModel"]
 
 
@@ -125,6 +126,14 @@ def compare_with_thesis(records: list[dict]) -> list[dict]:
     return records
 
 
+def growth_stretches(params: Stomach2DParams, lam: float) -> tuple[float, float, float]:
+    """The stretch ratios (along frame axes 1, 2, 3) of a region grown by ``lam`` under the
+    reading ``params``: in-plane by ``growth_mode`` (isotropic: global axes; otherwise the wall's
+    tangent, normal), out of plane λ if ``out_of_plane_growth`` else 1."""
+    in_plane = {"isotropic": (lam, lam), "circumferential": (lam, 1.0), "thickness": (1.0, lam)}
+    return in_plane[params.growth_mode] + (lam if params.out_of_plane_growth else 1.0,)
+
+
 def resolve_study(name: str) -> list[Case2D]:
     """The cases of a study (ParameterError naming the known ones for another name)."""
     if name not in STUDIES:
@@ -139,7 +148,10 @@ class Stomach2DModel:
     def __init__(self, params: Stomach2DParams = Stomach2DParams()):
         self.params = params
         self.mesh, self.marks = section_mesh(params)
-        if params.liver_support == "free":
+        if params.liver_support == "free" and params.pins == "right-lateral":
+            self.bcs = [fix(np.array([self.marks["pin_right_outer"]]), (0, 1)),
+                        fix(np.array([self.marks["pin_right_lumen"]]), 1)]
+        elif params.liver_support == "free":
             self.bcs = [fix(np.array([self.marks["pin_dorsal"]]), (0, 1)),
                         fix(np.array([self.marks["pin_ventral"]]), 0)]
         elif params.liver_support == "clamped":
@@ -154,7 +166,11 @@ class Stomach2DModel:
         #: figures are drawn rigidly fitted on the right (never grown) stomach half
         self.align_nodes = np.unique(self.mesh.cells[np.concatenate([self.mesh.region("endoderm_right"),
                                                                      self.mesh.region("mesoderm_right")])])
-        self.base = solid_problem(self.mesh, self._material(100.0, 100.0), self.bcs)
+        # wall frames only where growth is anisotropic: isotropic in-plane growth is the same in
+        # any frame, and the global axes keep the default reading's numbers bit for bit
+        frames = None if params.growth_mode == "isotropic" else self.marks["wall_frames"]
+        self.base = solid_problem(self.mesh, self._material(100.0, 100.0), self.bcs, frames=frames,
+                                  plane=params.plane)
         self.n_quad = self.base.wdet.shape[1]
 
     def _material(self, E_in, E_out):
@@ -165,7 +181,6 @@ class Stomach2DModel:
         return material_law(E, p.nu, p.material)
 
     def problem(self, case: Case2D):
-        oop = self.params.out_of_plane_growth
-        vals = {reg: (lam, lam, lam if oop else 1.0) for reg, lam in case.grow}
+        vals = {reg: growth_stretches(self.params, lam) for reg, lam in case.grow}
         st = stretches_by_region(self.mesh, self.n_quad, vals)
         return self.base.with_material(self._material(case.E_endoderm, case.E_mesoderm)).with_stretches(st)
