@@ -196,7 +196,7 @@ def _cmd_stomach2d(args) -> int:
     from jaxmorph.scenarios.stomach import run2d
 
     try:
-        studies = list(s2.STUDIES) if args.study == "all" else [args.study]
+        studies = [] if args.study == "readings" else list(s2.STUDIES) if args.study == "all" else [args.study]
         for st in studies:
             s2.resolve_study(st)
         params = s2.Stomach2DParams(resolution=args.resolution, nu=args.nu)
@@ -205,6 +205,14 @@ def _cmd_stomach2d(args) -> int:
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
     start_run(args)
+    if args.study == "readings":
+        from jaxmorph.scenarios.stomach import readings
+
+        recs = readings.run_readings(params, out_dir=args.out, resume=args.resume, plot=not args.no_plot)
+        print()
+        print(readings.format_map(recs))
+        print(f"\nresults under {Path(args.out) / 'readings'} (summary.json, summary.csv, readings.png)")
+        return 0
     model = s2.Stomach2DModel(params)
     records = []
     for st in studies:
@@ -237,7 +245,9 @@ def _add_stomach_parsers(sub) -> None:
     s2 = sub.add_parser("stomach2d", help="thesis 4.2: 2D stomach section studies",
                         description="Plane-strain stomach section: stiffness, growth location, domain versus "
                                     "boundary growth, stretch ratio.")
-    s2.add_argument("--study", default="lambda", choices=["stiffness", "location", "domain", "lambda", "all"])
+    s2.add_argument("--study", default="lambda", choices=["stiffness", "location", "domain", "lambda", "all", "readings"],
+                    help="a thesis study, all four, or 'readings': the verdicts of Figs. 4.4-4.5 under each "
+                         "modelling choice of the 2D model, one at a time")
     s2.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
     s2.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio, -1 < ν < 0.5 (default 0.45)")
     s2.add_argument("--out", default="out/stomach2d", help="output folder (default out/stomach2d)")
