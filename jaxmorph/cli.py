@@ -191,7 +191,7 @@ def _cmd_stomach3d(args) -> int:
 
 
 def _cmd_stomach2d(args) -> int:
-    """Thesis section 4.2: the plane-strain section studies."""
+    """Thesis section 4.2: the section studies (plane strain), or the readings study."""
     from jaxmorph.scenarios import stomach as s2
     from jaxmorph.scenarios.stomach import run2d
 
@@ -243,7 +243,7 @@ def _add_stomach_parsers(sub) -> None:
     s3.set_defaults(func=_cmd_stomach3d)
 
     s2 = sub.add_parser("stomach2d", help="thesis 4.2: 2D stomach section studies",
-                        description="Plane-strain stomach section: stiffness, growth location, domain versus "
+                        description="Stomach section (plane strain): stiffness, growth location, domain versus "
                                     "boundary growth, stretch ratio.")
     s2.add_argument("--study", default="lambda", choices=["stiffness", "location", "domain", "lambda", "all", "readings"],
                     help="a thesis study, all four, or 'readings': the verdicts of Figs. 4.4-4.5 under each "

@@ -1,4 +1,4 @@
-"""Thesis section 4.2: the plane-strain cross-section of the stomach and its four studies.
+"""Thesis section 4.2: the cross-section of the stomach (plane strain by default) and its four studies.
 
 Geometry (µm; the thesis gives only "approximately 400 µm by 200 µm" and the five regions, so
 the rest are documented defaults in
@@ -14,9 +14,11 @@ layers have the given thickness at the lateral and dorsal/ventral extremes).
 
 Growth: isotropic in the section plane, ``G = diag(λ, λ, 1)`` (plane strain; the out-of-plane
 stretch is 1 by default, ``out_of_plane_growth=True`` uses λ there too), on the left regions a
-study names; everything else G = I. Boundary conditions: none but the three statically
-determinate pins that remove the rigid motions (the mid-dorsal outer node: u_x = u_y = 0; the
-mid-ventral lumen node: u_x = 0); they carry no load, so the section deforms freely. Material:
+study names (every such choice is a field of ``Stomach2DParams``; the ``readings`` study of
+:mod:`.readings` varies them one at a time); everything else G = I. Boundary conditions: none
+but the three statically determinate pins that remove the rigid motions (the mid-dorsal outer
+node: u_x = u_y = 0; the mid-ventral lumen node: u_x = 0); they carry no load, so the section
+deforms freely. Material:
 compressible neo-Hookean, ν = 0.45, E per region (endoderm/mesoderm 100 Pa, liver 100 Pa).
 
 Measures: the signed curvature of the section's midline (midpoints of mirror-image points of the
