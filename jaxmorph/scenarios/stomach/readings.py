@@ -2,8 +2,10 @@
 Figs. 4.4-4.5 under each named choice of the 2D model, one factor at a time from the default.
 
 A *reading* is a :class:`~jaxmorph.scenarios.stomach.params.Stomach2DParams` differing from the
-default in one field (:data:`READINGS`). Under each, the four growth cases the verdicts need are
-solved (left endoderm, both layers, left mesoderm, left boundary layer; λ = 1.25) and classified
+default in one field (:data:`READINGS`), or in the layers' moduli of the four cases
+(``E_layers``: Fig. 4.4 does not state them; the default is Fig. 4.3's control, 100/100 Pa).
+Under each, the four growth cases the verdicts need are solved (left endoderm, both layers, left
+mesoderm, left boundary layer; λ = 1.25) and classified
 by :func:`verdicts` with :func:`~jaxmorph.scenarios.stomach.section2d.compare_with_thesis`, by
 both measures (the section's turning angle, the left wall's convexity change). Writes per reading
 ``readings/<reading>/result.json`` (resumable, :class:`jaxmorph.study.Study`), and
@@ -21,7 +23,7 @@ from jaxmorph.scenarios.stomach.run2d import run_case
 from jaxmorph.scenarios.stomach.section2d import STUDIES, Stomach2DModel, compare_with_thesis
 from jaxmorph.study import Study, Task, csv_text, sayer
 
-__all__ = ["READINGS", "ROWS", "MEASURES", "verdicts", "run_readings", "format_map"]
+__all__ = ["READINGS", "CASE_FIELDS", "ROWS", "MEASURES", "verdicts", "run_readings", "format_map"]
 
 #: one factor at a time from the default reading: (name, the fields it changes)
 READINGS: list[tuple[str, dict]] = [
@@ -38,7 +40,12 @@ READINGS: list[tuple[str, dict]] = [
     ("endoderm_20um", dict(t_endoderm=20.0)),
     ("endoderm_60um", dict(t_endoderm=60.0)),
     ("mesoderm_40um", dict(t_mesoderm=40.0)),
+    # the moduli of Fig. 4.4's cases are not stated; the default is Fig. 4.3's control (100/100 Pa)
+    ("moduli_100in_1000out", dict(E_layers=(100.0, 1000.0))),
+    ("moduli_1000in_100out", dict(E_layers=(1000.0, 100.0))),
 ]
+#: a reading's change that is not a field of Stomach2DParams: the cases' (endoderm, mesoderm) moduli (Pa)
+CASE_FIELDS = ("E_layers",)
 
 #: the verdict rows: (row, study, case) of :data:`~jaxmorph.scenarios.stomach.section2d.STUDIES`
 ROWS: list[tuple[str, str, str]] = [("4.4 A", "location", "A_endoderm"), ("4.4 B", "location", "B_both"),
@@ -68,7 +75,14 @@ def verdicts(measures: dict[str, dict[str, float]]) -> dict[str, dict[str, bool]
 
 
 def _reading_params(base: Stomach2DParams, changes: dict) -> Stomach2DParams:
-    return dataclasses.replace(base, **changes)
+    return dataclasses.replace(base, **{k: v for k, v in changes.items() if k not in CASE_FIELDS})
+
+
+def _reading_cases(changes: dict):
+    """The (study, case) pairs of :func:`_cases` with a reading's case-level changes applied."""
+    E = changes.get("E_layers")
+    return [(s, c if E is None else dataclasses.replace(c, E_endoderm=float(E[0]), E_mesoderm=float(E[1])))
+            for s, c in _cases()]
 
 
 RESUME_KEYS = {"reading": str, "params": dict, "converged": bool, "verdicts": dict, "measures": dict}
@@ -88,13 +102,14 @@ def run_readings(base: Stomach2DParams = Stomach2DParams(), out_dir=None, resume
         prepare_output_dir(out_dir)
     folder = Path(out_dir) / "readings" if out_dir is not None else None
     runner = Study("stomach2d", folder, resume, RESUME_KEYS, say=progress, inputs_of=lambda old: old.get("params"))
-    tasks = [Task(name, _reading_params(base, ch).to_dict(), (name, ch)) for name, ch in readings]
+    tasks = [Task(name, dict(_reading_params(base, ch).to_dict(), E_layers=ch.get("E_layers", (100.0, 100.0))),
+                  (name, ch)) for name, ch in readings]
 
     def run_task(task: Task) -> dict:
         name, changes = task.item
         model = Stomach2DModel(_reading_params(base, changes))
         measures = {}
-        for _, case in _cases():
+        for _, case in _reading_cases(changes):
             rec, _, _ = run_case(case, model, progress=None)
             measures[case.name] = {k: rec[k] for k in ("turning_angle_deg", "left_wall_curvature_change",
                                                        "curvature_per_um", "iterations")}
