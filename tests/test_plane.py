@@ -88,7 +88,8 @@ def test_plane_stress_tangent_equals_autodiff_hessian():
     Kd = p.pattern.csr(np.asarray(jax.jit(lambda w: p.hessian_values(w))(v))).toarray()
     d = jnp.asarray(rng.normal(size=p.n_free))
     h = 1e-5
-    fd = (p.residual(v + h * d) - p.residual(v - h * d)) / (2 * h)
+    residual = jax.jit(lambda w: p.residual(w))
+    fd = (residual(v + h * d) - residual(v - h * d)) / (2 * h)
     assert np.abs(Kd @ np.asarray(d) - np.asarray(fd)).max() <= 1e-7 * np.abs(Kd).max()
 
 
