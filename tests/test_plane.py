@@ -59,6 +59,7 @@ def test_free_grown_square_plane_strain_exact():
     assert np.all(F[..., 2, 2] == 1.0)
 
 
+@pytest.mark.slow  # ~40 s of compilation with an empty cache; the square and the tangent tests cover the path
 def test_uniaxial_strip_plane_stress_matches_1d_neo_hookean():
     """End x = 0 held in x, end x = L pulled to λ₁ L; lateral faces free; σ₂₂ = σ₃₃ = 0 gives
     λ₂ = λ₃ = ℓ with μ(ℓ² − 1) + Λ ln(λ₁ ℓ²) = 0 (isotropic law: the two lateral stretches agree)."""
