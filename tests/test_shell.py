@@ -15,9 +15,9 @@ from scipy.optimize import brentq
 import jaxmorph  # noqa: F401
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.materials import MooneyRivlin, NeoHookean
-from jaxmorph.shell import (ShellMesh, blend_isotropic, capped_tube, clamp, cylinder, fix, hemisphere,
-                            plate, point_load, pole_weight, pressure, shell_frames, shell_problem,
-                            strip, symmetry_plane)
+from jaxmorph.shell import (ORDER_RULE, ShellMesh, blend_isotropic, capped_tube, clamp, cube_sphere, cylinder,
+                            default_order, fix, hemisphere, plate, point_load, pole_weight,
+                            pressure, shell_frames, shell_problem, strip, symmetry_plane)
 from jaxmorph.shell.extrude import extrude_tets
 from jaxmorph.solve import NewtonOptions, linear_response, solve
 
@@ -63,6 +63,63 @@ def test_generators_give_oriented_meshes_with_analytic_normals():
     with pytest.raises(MeshError):
         m = plate(1, 1, 1, 1, 0.1)
         ShellMesh(m.points, m.cells[:, [0, 2, 1, 5, 4, 3]], m.normals, m.thickness)
+
+
+def test_cube_sphere_is_pole_free_with_nodes_and_normals_on_the_sphere():
+    R = 2.0
+    for region, n_cells, cuts in (("sphere", 6 * 72, ()), ("hemisphere", 3 * 72, (2,)),
+                                  ("octant", 3 * 9 * 2, (0, 1, 2))):
+        m = cube_sphere(R, 6, 0.2, region)
+        assert m.n_cells == n_cells  # the constructor checked the orientation along the normals
+        np.testing.assert_allclose(np.linalg.norm(m.points, axis=1), R, rtol=1e-15)  # midpoints too
+        np.testing.assert_allclose(m.normals, m.points / R, atol=1e-15)
+        th, ph = m.params.T
+        np.testing.assert_allclose(m.points, R * np.column_stack([np.sin(ph) * np.cos(th), np.sin(ph) * np.sin(th),
+                                                                  np.cos(ph)]), atol=1e-14)
+        # no slivers: every triangle of vertices has angles in [30°, 120°] and areas within √2
+        P = m.points[m.cells[:, :3]]
+        e = [P[:, (i + 2) % 3] - P[:, (i + 1) % 3] for i in range(3)]
+        cos = [-np.sum(e[(i + 1) % 3] * e[(i + 2) % 3], 1) / np.linalg.norm(e[(i + 1) % 3], axis=1) /
+               np.linalg.norm(e[(i + 2) % 3], axis=1) for i in range(3)]
+        ang = np.degrees(np.arccos(np.array(cos)))
+        assert ang.min() > 30.0 and ang.max() < 120.0
+        area = np.linalg.norm(np.cross(e[0], e[1]), axis=1)
+        assert area.max() / area.min() < np.sqrt(2)
+        # the boundary is exactly the cut planes, each with its node and edge set
+        be = m.boundary_edges()
+        on_cut = np.zeros(be.shape[0], bool)
+        for c, names in ((0, ("x0", "theta1")), (1, ("y0", "theta0")), (2, ("z0", "equator"))):
+            if c not in cuts:
+                assert not any(k in m.node_sets for k in names)
+                continue
+            for k in names:
+                assert np.all(m.points[m.nodes(k), c] == 0.0)
+                assert np.all(m.points[m.edges(k), c] == 0.0)
+            assert np.sum(m.points[:, c] == 0.0) == m.nodes(names[0]).size
+            on_cut |= np.all(m.points[be, c] == 0.0, axis=1)
+        assert np.all(on_cut) and (be.shape[0] > 0) == bool(cuts)
+    # the closed sphere: Euler characteristic V − E + F = 2 on the vertices
+    m = cube_sphere(1.0, 4)
+    verts = np.unique(m.cells[:, :3])
+    assert verts.size - (m.n_points - verts.size) + m.n_cells == 2
+    with pytest.raises(ValueError):
+        cube_sphere(1.0, 5, region="octant")
+
+
+def test_curvature_estimate_and_the_default_order():
+    np.testing.assert_allclose(cube_sphere(3.0, 4, 0.1, "octant").curvature(), 1 / 3.0, rtol=1e-12)
+    np.testing.assert_allclose(cylinder(2.0, 1.0, 8, 2, 0.1).curvature(), 0.5, rtol=1e-12)  # the hoop direction
+    assert np.all(plate(1, 1, 2, 2, 0.1).curvature() == 0.0)
+    # p from the largest H/R: 2 on thin shells, 3 to 0.4, 4 to 0.8 (ORDER_RULE)
+    assert [lim for lim, _ in ORDER_RULE] == sorted(lim for lim, _ in ORDER_RULE)
+    for hr, p in ((0.0, 2), (0.1, 2), (0.19, 2), (0.25, 3), (0.39, 3), (0.5, 4), (0.75, 4), (0.9, 5), (1.2, 6)):
+        m = plate(1, 1, 1, 1, 0.1) if hr == 0 else cube_sphere(1.0, 2, hr, "octant")
+        assert default_order(m) == p, hr
+    m = cube_sphere(1.0, 2, 0.75, "octant")
+    assert shell_problem(m, MAT).order == 4 and shell_problem(m, MAT, order=2).order == 2  # explicit p honoured
+    # the thickest node decides
+    H = np.where(m.points[:, 2] > 0.9, 0.3, 0.1)
+    assert default_order(m.with_thickness(H)) == 3
 
 
 def test_thickness_beyond_the_radius_of_curvature_is_rejected():
@@ -111,6 +168,35 @@ def test_pressure_and_point_loads_have_the_right_resultant():
 # ------------------------------------------------------------------------------------------
 # exact cases
 # ------------------------------------------------------------------------------------------
+def _lame_radial_displacement(a, b, p, E, nu, r):
+    """Lamé's thick sphere (linear elasticity): inner radius a, outer b, internal pressure p.
+    u_r = A r + B/r² with σ_rr = 3K A − 4μ B/r³, σ_rr(a) = −p, σ_rr(b) = 0."""
+    mu, K = E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu))
+    A = p * a**3 / (3 * K * (b**3 - a**3))
+    B = p * a**3 * b**3 / (4 * mu * (b**3 - a**3))
+    return A * r + B / r**2
+
+
+@pytest.mark.parametrize("h_over_r", [0.25, 0.75])
+def test_thick_sphere_under_internal_pressure_matches_lame_with_defaults(h_over_r):
+    # octant of a pole-free sphere, three symmetry planes; a small dead pressure on the reference
+    # inner surface along the reference normal is the linear theory's internal pressure
+    R, H, pr = 1.0, h_over_r, 1e-4
+    m = cube_sphere(R, 8, H, "octant")
+    bcs = [symmetry_plane("x0", 0), symmetry_plane("y0", 1), symmetry_plane("z0", 2)]
+    for nu in (0.3, 0.2):
+        p = shell_problem(m, NeoHookean.from_E_nu(1.0, nu), bcs, [pressure(pr, "apical")])  # default order
+        u = linear_response(p)
+        for zeta in (-1.0, 0.0, 1.0):
+            ur = np.sum((np.asarray(p.surface(u, zeta)) - np.asarray(p.reference_surface(zeta))) * m.normals, axis=1)
+            exact = _lame_radial_displacement(R - H / 2, R + H / 2, pr, 1.0, nu, R + zeta * H / 2)
+            assert np.abs(ur.mean() / exact - 1) < 3e-3, (nu, zeta, ur.mean() / exact - 1)
+            assert np.ptp(ur) < 5e-3 * exact, (nu, zeta, np.ptp(ur) / exact)  # uniform around the sphere
+            # and purely radial
+            ut = (np.asarray(p.surface(u, zeta)) - np.asarray(p.reference_surface(zeta))) - ur[:, None] * m.normals
+            assert np.max(np.linalg.norm(ut, axis=1)) < 5e-3 * exact
+
+
 def test_growth_patch_test_on_a_curved_mesh():
     """G = 1.3 I on an elliptical capped tube (curved, with a pole; two thickness layers) ⇒
     x = 1.3 X, zero energy."""

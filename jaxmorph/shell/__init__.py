@@ -11,13 +11,13 @@ from jaxmorph.shell.conditions import (PointLoad, SurfaceLoad, clamp, fix, point
                                        surface_load, symmetry_plane)
 from jaxmorph.shell.element import ShellQuadrature, shell_frames, shell_quadrature, thickness_rule
 from jaxmorph.shell.extrude import extrude_tets
-from jaxmorph.shell.generators import capped_tube, cylinder, hemisphere, plate, strip, surface_from_map
+from jaxmorph.shell.generators import capped_tube, cube_sphere, cylinder, hemisphere, plate, strip, surface_from_map
 from jaxmorph.shell.growth import blend_isotropic, pole_weight
 from jaxmorph.shell.mesh import ShellMesh, angle_weighted_normals
-from jaxmorph.shell.problem import ShellProblem, shell_problem
+from jaxmorph.shell.problem import ORDER_RULE, ShellProblem, default_order, shell_problem
 
-__all__ = ["ShellMesh", "surface_from_map", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
+__all__ = ["ShellMesh", "surface_from_map", "plate", "strip", "cylinder", "capped_tube", "hemisphere", "cube_sphere",
            "angle_weighted_normals", "extrude_tets", "ShellQuadrature", "shell_quadrature", "thickness_rule",
-           "shell_frames", "ShellProblem", "shell_problem", "clamp", "symmetry_plane", "fix", "PointLoad",
-           "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure",
+           "shell_frames", "ShellProblem", "shell_problem", "default_order", "ORDER_RULE", "clamp",
+           "symmetry_plane", "fix", "PointLoad", "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure",
            "blend_isotropic", "pole_weight"]

@@ -13,11 +13,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from jaxtyping import Float
 
 from jaxmorph.mesh.quality import merge_points
 from jaxmorph.shell.mesh import TRI6_EDGES, ShellMesh
 
-__all__ = ["surface_from_map", "grid_coords", "plate", "strip", "cylinder", "capped_tube", "hemisphere"]
+__all__ = ["surface_from_map", "grid_coords", "lattice_tri6", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
+           "cube_sphere"]
 
 
 def grid_coords(bounds, n, grading=None) -> np.ndarray:
@@ -30,24 +32,11 @@ def grid_coords(bounds, n, grading=None) -> np.ndarray:
     return a + (b - a) * s
 
 
-def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callable, normal: Callable,
-                     thickness=1.0, diagonal: str = "alternate", pole: str | None = None,
-                     side_names: Sequence[str] = ("s1min", "s1max", "s2min", "s2max"),
-                     units: str = "mm") -> ShellMesh:
-    """P2 triangulation of the image of a parameter grid.
-
-    Args:
-        s1, s2: increasing vertex coordinates of the grid along each parameter.
-        position: (M, 2) parameters -> (M, 3) points. normal: (M, 2) -> (M, 3) (normalised here).
-        thickness: a number, or a callable (points (N,3), params (N,2)) -> (N,).
-        diagonal: "alternate" (checkerboard of diagonals), "right" or "left".
-        pole: "s2max"/"s2min" where the map collapses a whole grid side to one point: the
-            midpoint of an edge ending there is taken along the other endpoint's s1 line.
-        side_names: node/edge set names of the sides s1 = min, s1 = max, s2 = min, s2 = max
-            (None to skip one).
-    """
-    s1 = np.asarray(s1, float)
-    s2 = np.asarray(s2, float)
+def lattice_tri6(s1: Float[np.ndarray, " n1"], s2: Float[np.ndarray, " n2"], diagonal: str = "alternate",
+                 pole: str | None = None) -> Float[np.ndarray, "M 2"]:
+    """The parameters of the six nodes of every P2 triangle of a structured grid, (6E, 2) (cells
+    in consecutive sixes, VTK order, counter-clockwise in (s1, s2)); see :func:`surface_from_map`
+    for ``diagonal`` and ``pole``. Edge midpoints are parameter midpoints."""
     n1, n2 = s1.size - 1, s2.size - 1
     I, J = np.meshgrid(np.arange(n1), np.arange(n2), indexing="ij")
     I, J = I.ravel(), J.ravel()
@@ -77,13 +66,17 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
             a[ap, 0] = b[ap, 0]
             b[bp, 0] = a[bp, 0]
         mids.append(0.5 * (a + b))
-    S = np.concatenate([V, np.stack(mids, 1)], axis=1).reshape(-1, 2)  # (6E, 2)
-    X = np.asarray(position(S), float)
+    return np.concatenate([V, np.stack(mids, 1)], axis=1).reshape(-1, 2)
+
+
+def _merged_cells(X, S, normal):
+    """Tri6 cells from the node positions X (6E, 3) of separate cells (parameters S (6E, 2)):
+    coincident nodes merged, degenerate cells (collapsed at a pole) and their nodes dropped.
+    ``normal``: (points (M, 3), params (M, 2)) -> (M, 3), normalised here.
+    Returns (points, cells, unit normals, params)."""
     scale = float(np.max(np.ptp(X, axis=0)))
     inv, first = merge_points(X, 1e-9 * scale)
     points, params = X[first], S[first]
-    nrm = np.asarray(normal(params), float)
-    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     cells = inv.reshape(-1, 6)
     keep = (cells[:, 0] != cells[:, 1]) & (cells[:, 1] != cells[:, 2]) & (cells[:, 2] != cells[:, 0])
     cells = cells[keep]
@@ -91,8 +84,37 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
     used = np.unique(cells)
     remap = -np.ones(points.shape[0], np.int64)
     remap[used] = np.arange(used.size)
-    cells, points, params, nrm = remap[cells], points[used], params[used], nrm[used]
+    cells, points, params = remap[cells], points[used], params[used]
+    nrm = np.asarray(normal(points, params), float)
+    return points, cells, nrm / np.linalg.norm(nrm, axis=1, keepdims=True), params
 
+
+def _edges_within(cells, on) -> np.ndarray:
+    """The cell edges (F, 3) (vertex, midpoint, vertex) whose three nodes are all ``on`` (N,)."""
+    E6 = cells[:, TRI6_EDGES].reshape(-1, 3)
+    return E6[on[E6].all(axis=1)]
+
+
+def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callable, normal: Callable,
+                     thickness=1.0, diagonal: str = "alternate", pole: str | None = None,
+                     side_names: Sequence[str] = ("s1min", "s1max", "s2min", "s2max"),
+                     units: str = "mm") -> ShellMesh:
+    """P2 triangulation of the image of a parameter grid.
+
+    Args:
+        s1, s2: increasing vertex coordinates of the grid along each parameter.
+        position: (M, 2) parameters -> (M, 3) points. normal: (M, 2) -> (M, 3) (normalised here).
+        thickness: a number, or a callable (points (N,3), params (N,2)) -> (N,).
+        diagonal: "alternate" (checkerboard of diagonals), "right" or "left".
+        pole: "s2max"/"s2min" where the map collapses a whole grid side to one point: the
+            midpoint of an edge ending there is taken along the other endpoint's s1 line.
+        side_names: node/edge set names of the sides s1 = min, s1 = max, s2 = min, s2 = max
+            (None to skip one).
+    """
+    s1 = np.asarray(s1, float)
+    s2 = np.asarray(s2, float)
+    S = lattice_tri6(s1, s2, diagonal, pole)
+    points, cells, nrm, params = _merged_cells(np.asarray(position(S), float), S, lambda _, s: normal(s))
     H = thickness(points, params) if callable(thickness) else thickness
     mesh = ShellMesh.oriented(points, cells, nrm, H, units=units)
     cells = mesh.cells
@@ -101,16 +123,13 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
     node_sets, edge_sets = {}, {}
     tol = 1e-9 * max(np.ptp(s1), np.ptp(s2), 1e-300)
     sides = [(0, s1[0]), (0, s1[-1]), (1, s2[0]), (1, s2[-1])]
-    E6 = cells[:, TRI6_EDGES].reshape(-1, 3)
     for name, (axis, val) in zip(side_names, sides):
         if name is None:
             continue
         on = np.abs(params[:, axis] - val) <= tol
         if not np.any(on):
             continue
-        node_sets[name] = np.nonzero(on)[0]
-        sel = on[E6].all(axis=1)
-        edge_sets[name] = E6[sel]
+        node_sets[name], edge_sets[name] = np.nonzero(on)[0], _edges_within(cells, on)
     return ShellMesh(mesh.points, cells, mesh.normals, mesh.thickness, params, node_sets, edge_sets, units)
 
 
@@ -259,3 +278,59 @@ def hemisphere(radius: float = 10.0, n_theta: int = 8, n_phi: int = 8, thickness
                          pole="s2max" if hole_deg == 0 else None, side_names=names, units=units)
     params = np.column_stack([m.params[:, 0], -m.params[:, 1]])
     return ShellMesh(m.points, m.cells, m.normals, m.thickness, params, m.node_sets, m.edge_sets, units)
+
+
+#: the symmetry planes (coordinate axes) that bound each region of :func:`cube_sphere`
+SPHERE_REGIONS = {"sphere": (), "hemisphere": (2,), "octant": (0, 1, 2)}
+
+
+def cube_sphere(radius: float = 1.0, n: int = 8, thickness=0.1, region: str = "sphere",
+                diagonal: str = "alternate", units: str = "mm") -> ShellMesh:
+    """A pole-free sphere lattice about the origin: the six faces of a cube, each an ``n`` × ``n``
+    equal-angle grid (the angles a, b ∈ [−π/4, π/4] of the direction (tan a, tan b, 1) in the
+    face's frame) projected onto the sphere. Every node (edge midpoints included: images of
+    the parameter midpoints) lies on the sphere and its normal is the exact radial direction.
+    Cells are about equal everywhere (area ratio < √2, angles 30–120°, valence-3 vertices at
+    the cube's corners): no slivers, unlike the converging meridians of :func:`hemisphere`.
+
+    Args:
+        radius: R (length). n: elements along a cube face's edge (a 90° arc), even unless
+            ``region`` is "sphere". thickness: a number or a callable (points (N, 3), params
+            (N, 2)) -> (N,).
+        region: "sphere"; "hemisphere" (z ≥ 0, cut by the plane z = 0); "octant" (x, y, z ≥ 0,
+            cut by the three coordinate planes, for symmetry-plane models).
+    Node/edge sets of the cut planes: "x0", "y0", "z0" (the planes x, y, z = 0), and the names
+    :func:`hemisphere` uses for the same cuts: "theta0" (y = 0), "theta1" (x = 0), "equator"
+    (z = 0). params: (θ, φ) azimuth and polar angle from +z, (N, 2).
+    """
+    if region not in SPHERE_REGIONS:
+        raise ValueError(f"region must be one of {sorted(SPHERE_REGIONS)}, got {region!r}")
+    cut = SPHERE_REGIONS[region]
+    n = int(n)
+    if n < 1 or (cut and n % 2):
+        raise ValueError(f"n must be a positive (and, for a cut sphere, even) number, got {n}")
+    R = float(radius)
+    g = grid_coords((-np.pi / 4, np.pi / 4), n)
+    S = lattice_tri6(g, g, diagonal)
+    X = []
+    for k in range(3):
+        for sign in (1.0, -1.0):
+            i, j = (k + 1) % 3, (k + 2) % 3
+            d = np.empty((S.shape[0], 3))
+            d[:, k], d[:, i], d[:, j] = sign, np.tan(S[:, 0]), np.tan(S[:, 1])
+            cell = (R * d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(-1, 6, 3)
+            # a cut region keeps the cells on the positive side of its planes (a subset of the sphere's)
+            keep = np.all(cell[..., list(cut)] >= -1e-12 * R, axis=(1, 2))
+            X.append(cell[keep].reshape(-1, 3))
+    X = np.concatenate(X)
+    polar = np.column_stack([np.arctan2(X[:, 1], X[:, 0]), np.arccos(np.clip(X[:, 2] / R, -1.0, 1.0))])
+    points, cells, nrm, params = _merged_cells(X, polar, lambda P, _: P)
+    H = thickness(points, params) if callable(thickness) else thickness
+    mesh = ShellMesh.oriented(points, cells, nrm, H, units=units)
+    node_sets, edge_sets = {}, {}
+    aliases = {0: ("x0", "theta1"), 1: ("y0", "theta0"), 2: ("z0", "equator")}
+    for c in cut:
+        on = np.abs(points[:, c]) <= 1e-12 * R  # tan(0) = 0: the cut nodes are exactly on the plane
+        for name in aliases[c]:
+            node_sets[name], edge_sets[name] = np.nonzero(on)[0], _edges_within(mesh.cells, on)
+    return ShellMesh(mesh.points, mesh.cells, mesh.normals, mesh.thickness, params, node_sets, edge_sets, units)

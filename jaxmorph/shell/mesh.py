@@ -150,6 +150,22 @@ class ShellMesh(eqx.Module):
         """Reference nodal positions on the surface ζ (−1 apical, +1 basal), (N, 3)."""
         return self.points + zeta * 0.5 * self.thickness[:, None] * self.normals
 
+    def curvature(self) -> Float[np.ndarray, " N"]:
+        """An estimate of the largest normal curvature at every node (1/length), (N,): the largest
+        |n_i − n_j| / |X_i − X_j| over the pairs of nodes of the cells at the node (15 pairs per
+        cell), i.e. the curvature of the circle through the pair with those normals. Exact (1/R)
+        on a sphere whatever the mesh size (chord and normal chord scale alike), and on a
+        cylinder wherever a cell has two nodes on one hoop circle (structured meshes); 0 on a
+        plane."""
+        a, b = np.triu_indices(6, 1)
+        pa, pb = self.cells[:, a].ravel(), self.cells[:, b].ravel()
+        k = np.linalg.norm(self.normals[pa] - self.normals[pb], axis=1) / \
+            np.linalg.norm(self.points[pa] - self.points[pb], axis=1)
+        out = np.zeros(self.n_points)
+        np.maximum.at(out, pa, k)
+        np.maximum.at(out, pb, k)
+        return out
+
     def boundary_edges(self) -> np.ndarray:
         """All edges used by one cell only, (F, 3) (vertex, midpoint, vertex)."""
         e = self.cells[:, TRI6_EDGES].reshape(-1, 3)

@@ -31,7 +31,14 @@ from jaxmorph.shell.mesh import ShellMesh
 from jaxmorph.solve.assembly import reduced_pattern
 from jaxmorph.solve.problem import ElementProblem
 
-__all__ = ["ShellProblem", "shell_problem"]
+__all__ = ["ShellProblem", "shell_problem", "default_order", "ORDER_RULE"]
+
+#: (largest H/R, p): the through-thickness order :func:`default_order` picks. Measured against
+#: Lamé's thick sphere under internal pressure (tests/test_shell.py; octant cube-sphere, n = 8):
+#: the worst relative error of u_r on the inner, mid and outer surfaces for ν = 0.3 / 0.45 is
+#: p = 2 at H/R = 0.2: 0.03 % / 0.11 %; p = 3 at 0.4: 0.13 % / 0.20 %; p = 4 at 0.75: 0.15 % / 0.30 %;
+#: p = 5 at 0.9: – / 0.27 % (p = 2 at H/R = 0.75: 6 % / 18 %).
+ORDER_RULE = ((0.2, 2), (0.4, 3), (0.8, 4), (1.0, 5))
 
 
 def _layer_materials(material, n_cells: int, layer_of_point: np.ndarray) -> Material:
@@ -172,7 +179,15 @@ class ShellProblem(ElementProblem):
         return jnp.mean(self.material.shear_modulus) * self.volume / jnp.sqrt(self.area)
 
 
-def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, layers=None,
+def default_order(mesh: ShellMesh) -> int:
+    """The through-thickness order p for ``mesh``: from its largest thickness-to-radius-of-
+    curvature ratio r = max_a H_a κ_a (κ from :meth:`ShellMesh.curvature`) by :data:`ORDER_RULE`:
+    p = 2 for r ≤ 0.2, 3 for r ≤ 0.4, 4 for r ≤ 0.8, 5 for r ≤ 1, else 6."""
+    r = float(np.max(np.asarray(mesh.thickness) * mesh.curvature())) if mesh.n_cells else 0.0
+    return next((p for limit, p in ORDER_RULE if r <= limit), ORDER_RULE[-1][1] + 1)
+
+
+def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None = None, layers=None,
                   plane: str | int = "full", n_gauss: int | None = None, stretches=None, frames=None,
                   axis=None) -> ShellProblem:
     """Assemble a :class:`ShellProblem`.
@@ -184,7 +199,9 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
         bcs: :func:`~jaxmorph.shell.conditions.clamp`, ``symmetry_plane``, ``fix`` conditions.
         loads: :func:`~jaxmorph.shell.conditions.point_load`, ``surface_load``, ``self_weight``,
             ``pressure``.
-        order: p, the polynomial order in ζ of the current position (p ≥ 2 recommended).
+        order: p, the polynomial order in ζ of the current position (p ≥ 2 recommended);
+            default :func:`default_order` (from the thickness-to-curvature-radius ratio: p = 2
+            on thin shells, up to 4 at H/R ≈ 0.75, where p = 2 is 6–18 % off Lamé).
         layers: interior layer interfaces in ζ (e.g. [0.0]: two equal layers); the thickness rule
             is split there and ``material`` may differ per layer.
         plane: in-plane rule, "full" (6 points, degree 4) or "reduced" (3 points).
@@ -196,6 +213,7 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
         axis: the in-plane reference direction e_z (projected): (3,), (E, Q, T, 3) or a callable
             of the reference points X (E, Q, T, 3) -> (E, Q, T, 3); default the global x axis.
     """
+    order = default_order(mesh) if order is None else int(order)
     quad = shell_quadrature(order, plane, layers, n_gauss)
     E, Q, T = mesh.n_cells, quad.n_plane, quad.n_thick
     P = Q * T
