@@ -16,7 +16,7 @@ import jaxmorph  # noqa: F401
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.materials import MooneyRivlin, NeoHookean
 from jaxmorph.shell import (ORDER_RULE, ShellMesh, blend_isotropic, capped_tube, clamp, cube_sphere, cylinder,
-                            default_order, fix, hemisphere, plate, point_load, pole_weight,
+                            default_order, fix, follower_pressure, hemisphere, plate, point_load, pole_weight,
                             pressure, shell_frames, shell_problem, strip, symmetry_plane)
 from jaxmorph.shell.extrude import extrude_tets
 from jaxmorph.solve import NewtonOptions, linear_response, solve
@@ -195,6 +195,87 @@ def test_thick_sphere_under_internal_pressure_matches_lame_with_defaults(h_over_
             # and purely radial
             ut = (np.asarray(p.surface(u, zeta)) - np.asarray(p.reference_surface(zeta))) - ur[:, None] * m.normals
             assert np.max(np.linalg.norm(ut, axis=1)) < 5e-3 * exact
+
+
+def _octant_sphere(n, H, loads, nu=0.3):
+    m = cube_sphere(1.0, n, H, "octant")
+    bcs = [symmetry_plane("x0", 0), symmetry_plane("y0", 1), symmetry_plane("z0", 2)]
+    return m, shell_problem(m, NeoHookean.from_E_nu(1.0, nu), bcs, loads)
+
+
+def test_follower_pressure_is_the_dead_pressure_to_first_order_with_an_exact_tangent():
+    m, dead = _octant_sphere(2, 0.25, [pressure(1e-3)])
+    _, fol = _octant_sphere(2, 0.25, [follower_pressure(1e-3)])
+    u0 = jnp.zeros(fol.n_free)
+    assert abs(float(_energy(fol, u0))) < 1e-15  # −p (V − V_ref): zero in the reference state
+    # the same residual at the reference, hence the same linear response
+    np.testing.assert_allclose(_residual(fol, u0), _residual(dead, u0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(linear_response(fol), linear_response(dead), rtol=1e-12, atol=1e-18)
+    # the enclosed volume (1/3)∫ x·n da of the apical surface converges to the octant of the ball
+    # of radius a = R − H/2 like the P2 geometry, O(h⁴) (measured −5.6e-3 at n = 2, −4.5e-4 at n = 4)
+    errs = []
+    for n in (2, 4):
+        q = fol if n == 2 else _octant_sphere(4, 0.25, [follower_pressure(1e-3)])[1]
+        V = jnp.sum(jax.vmap(q._enclosed_volumes)(q.nodal_unknowns(jnp.zeros(q.n_free))[q.cells]))
+        errs.append(abs(float(V) / (np.pi / 6 * 0.875**3) - 1))
+    assert errs[1] < 1e-3 and errs[0] / errs[1] > 8
+    # the tangent (load stiffness included) is the autodiff Hessian, away from the reference
+    u = jnp.asarray(np.random.default_rng(1).normal(size=fol.n_free)) * 1e-2
+    Ka, Kb = _element_hessians(fol, u)
+    np.testing.assert_allclose(Ka, Kb, rtol=0, atol=1e-12 * float(jnp.abs(Kb).max()))
+    K = _dense_K(fol, u)
+    np.testing.assert_allclose(K, K.T, rtol=0, atol=1e-13 * np.abs(K).max())  # conservative
+    # the follower load's work on a uniform radial move Δ of the apical surface is p ΔV, the dead
+    # load's p A Δ: the energies differ by p (V(a + Δ) − V(a) − A(a) Δ) = p π/6 (3aΔ² + Δ³)
+    a, d = 0.875, 0.01
+    w = np.zeros((m.n_points, fol.order + 1, 3))
+    w[:, 0] = d * m.normals
+    uf = jnp.asarray(w.reshape(-1)[np.asarray(fol.free)])
+    gap = float(_energy(dead, uf) - _energy(fol, uf))
+    assert gap == pytest.approx(1e-3 * np.pi / 6 * (3 * a * d**2 + d**3), rel=2e-2)
+
+
+def _neo_hookean_sphere_inflation(a, b, p, mu, lam, degree=10, n_quad=40):
+    """Inner and outer radii of a compressible neo-Hookean thick sphere (W = μ/2 (I1 − 3) − μ ln J
+    + λ/2 ln² J) under pressure p on its deformed inner surface, by an independent 1D radial
+    model: r(R) = R + Σ c_k P_k(s) (Legendre, s ∈ [−1, 1] across [a, b]) minimising
+    ∫ W R² dR − p (r(a)³ − a³)/3 (per 4π), Newton in c."""
+    s, w = np.polynomial.legendre.leggauss(n_quad)
+    R = 0.5 * (a + b) + 0.5 * (b - a) * s
+    V = np.polynomial.legendre.legvander(s, degree)
+    dV = np.stack([np.polynomial.legendre.legval(s, np.polynomial.legendre.legder(e)) for e in np.eye(degree + 1)],
+                  1) * 2 / (b - a)
+    Va, Vb = np.polynomial.legendre.legvander(np.array([-1.0, 1.0]), degree)
+
+    def energy(c):
+        r, dr = R + V @ c, 1.0 + dV @ c
+        lnJ = jnp.log(dr * (r / R) ** 2)
+        W = 0.5 * mu * (dr**2 + 2 * (r / R) ** 2 - 3) - mu * lnJ + 0.5 * lam * lnJ**2
+        return 0.5 * (b - a) * jnp.sum(w * W * R**2) - p / 3 * ((a + Va @ c) ** 3 - a**3)
+
+    c, grad, hess = jnp.zeros(degree + 1), jax.jit(jax.grad(energy)), jax.jit(jax.hessian(energy))
+    for _ in range(40):
+        dc = jnp.linalg.solve(hess(c), -grad(c))
+        c = c + dc
+        if float(jnp.abs(dc).max()) < 1e-14:
+            break
+    return float(a + Va @ c), float(b + Vb @ c)
+
+
+def test_follower_pressure_inflates_a_sphere_like_the_exact_neo_hookean_answer():
+    # H/R = 0.1, p = 0.03 E: the inner radius grows by 17.7 %; a dead load of the same size is
+    # 4.6 % short of it (measured), the follower load within 1e-4 (n = 4: 4e-5, n = 8: 3e-6)
+    H, pr = 0.1, 0.03
+    m, p = _octant_sphere(4, H, [follower_pressure(pr)])
+    ra, rb = _neo_hookean_sphere_inflation(1 - H / 2, 1 + H / 2, pr, float(MAT.mu), float(MAT.lmbda))
+    assert ra / (1 - H / 2) > 1.15  # finite strain
+    r = solve(p, steps=2, opts=NewtonOptions(rtol=1e-11))
+    assert r.converged
+    u = jnp.asarray(r.u_free)
+    for zeta, exact in ((-1.0, ra), (1.0, rb)):
+        radius = np.linalg.norm(np.asarray(p.surface(u, zeta)), axis=1)
+        assert np.abs(radius / exact - 1).max() < 1e-3, zeta
+        assert abs(radius.mean() / exact - 1) < 1e-4, zeta
 
 
 def test_growth_patch_test_on_a_curved_mesh():

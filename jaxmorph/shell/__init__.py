@@ -7,8 +7,8 @@ the element kinematics and quadrature (:mod:`~jaxmorph.shell.element`), conditio
 like the solid. The obstacle-course cases are in :mod:`jaxmorph.scenarios.shells`.
 """
 
-from jaxmorph.shell.conditions import (PointLoad, SurfaceLoad, clamp, fix, point_load, pressure, self_weight,
-                                       surface_load, symmetry_plane)
+from jaxmorph.shell.conditions import (FollowerPressure, PointLoad, SurfaceLoad, clamp, fix, follower_pressure,
+                                       point_load, pressure, self_weight, surface_load, symmetry_plane)
 from jaxmorph.shell.element import ShellQuadrature, shell_frames, shell_quadrature, thickness_rule
 from jaxmorph.shell.extrude import extrude_tets
 from jaxmorph.shell.generators import capped_tube, cube_sphere, cylinder, hemisphere, plate, strip, surface_from_map
@@ -20,4 +20,4 @@ __all__ = ["ShellMesh", "surface_from_map", "plate", "strip", "cylinder", "cappe
            "angle_weighted_normals", "extrude_tets", "ShellQuadrature", "shell_quadrature", "thickness_rule",
            "shell_frames", "ShellProblem", "shell_problem", "default_order", "ORDER_RULE", "clamp",
            "symmetry_plane", "fix", "PointLoad", "SurfaceLoad", "point_load", "surface_load", "self_weight", "pressure",
-           "blend_isotropic", "pole_weight"]
+           "FollowerPressure", "follower_pressure", "blend_isotropic", "pole_weight"]

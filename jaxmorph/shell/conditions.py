@@ -4,7 +4,9 @@ Conditions are the vocabulary of :mod:`jaxmorph.constraints` (:class:`~jaxmorph.
 with orders, :class:`~jaxmorph.constraints.SymmetryPlane`) under the shell's names: a clamped edge
 fixes every u^k (the whole fibre); a symmetry plane with coordinate normal m sets m·u⁰ = m·X and
 m·u^k = 0 (k ≥ 1). Loads are dead (a linear work term −t f·u): point loads, surface tractions,
-pressure and self-weight, gathered into the nodal load vector by :func:`load_vector`.
+pressure and self-weight, gathered into the nodal load vector by :func:`load_vector`; except
+:func:`follower_pressure`, a pressure on the deformed surface with the potential −t p V(u)
+(tables from :func:`follower_table`).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from jaxmorph.shell.element import ShellQuadrature, cell_jacobians
 from jaxmorph.shell.mesh import ShellMesh
 
 __all__ = ["clamp", "symmetry_plane", "fix", "shell_constraints", "PointLoad", "SurfaceLoad", "point_load",
-           "surface_load", "self_weight", "pressure", "load_vector"]
+           "surface_load", "self_weight", "pressure", "FollowerPressure", "follower_pressure", "follower_table",
+           "load_vector"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -99,6 +102,41 @@ def pressure(p: float, side: str = "apical") -> SurfaceLoad:
     return SurfaceLoad(lambda X, n: s * p * n, -1.0 if side == "apical" else 1.0)
 
 
+@dataclass(frozen=True)
+class FollowerPressure:
+    """Pressure on the *current* surface ζ (a follower load), conservative: the potential
+    −``signed`` · V, V the volume enclosed by the deformed surface ζ (on its −n side)."""
+
+    signed: float
+    zeta: float
+
+
+def follower_pressure(p: float, side: str = "apical") -> FollowerPressure:
+    """Pressure ``p`` on the *deformed* apical (ζ = −1, pushes along the current +n: a pressure in
+    the lumen) or basal (ζ = +1, along −n: an outside pressure) surface, with the potential
+    ``∓p V(u)``: V = (1/3) ∫ x·n da over the deformed surface, the volume it encloses. Exact
+    (conservative, symmetric tangent) where that surface is closed, or closed by symmetry planes
+    *through the origin* (x·n = 0 on them, so the missing faces add nothing). For a small load
+    it is :func:`pressure` to first order; its tangent adds the load stiffness."""
+    if side not in ("apical", "basal"):
+        raise ParameterError(f"pressure side must be 'apical' or 'basal', got {side!r}")
+    return FollowerPressure(float(p) if side == "apical" else -float(p), -1.0 if side == "apical" else 1.0)
+
+
+def follower_table(loads, quad: ShellQuadrature, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The follower pressures of ``loads``: signed pressures (F,) and tables S (F, Q, 6(p+1), 3) with
+    ``[x,ξ1  x,ξ2  x](ξ_q) = Σ_A U_A ⊗ S_fqA`` on the surface ζ_f (A = a(p+1) + k, as in D), so
+    that the enclosed volume is V = (1/3) Σ_q w_q det[x,ξ1  x,ξ2  x] (exact: the integrand is of
+    degree 4 in ξ, the full in-plane rule's degree; the reduced rule integrates it approximately)."""
+    fl = [ld for ld in loads if isinstance(ld, FollowerPressure)]
+    Q = quad.n_plane
+    S = np.zeros((len(fl), Q, 6, order + 1, 3))
+    for f, ld in enumerate(fl):
+        zk = ld.zeta ** np.arange(order + 1)
+        S[f] = np.concatenate([quad.dN, quad.N[..., None]], -1)[:, :, None, :] * zk[None, None, :, None]
+    return np.array([ld.signed for ld in fl], float), S.reshape(len(fl), Q, 6 * (order + 1), 3)
+
+
 def load_vector(mesh: ShellMesh, loads, quad: ShellQuadrature, order: int) -> np.ndarray:
     """The nodal load vector f (N·3(p+1),) conjugate to the unknowns u^k (force units)."""
     f = np.zeros((mesh.n_points, order + 1, 3))
@@ -118,6 +156,6 @@ def load_vector(mesh: ShellMesh, loads, quad: ShellQuadrature, order: int) -> np
             fa = np.einsum("q,qa,eq,eqi->eai", quad.w_plane, quad.N, dA, tr)  # (E, 6, 3)
             np.add.at(f, (mesh.cells[:, :, None], k[None, None, :]),
                       (ld.zeta ** k)[None, None, :, None] * fa[:, :, None, :])
-        else:
+        elif not isinstance(ld, FollowerPressure):  # follower pressures are energy terms (follower_table)
             raise ParameterError(f"unknown shell load {ld!r}")
     return f.reshape(-1)

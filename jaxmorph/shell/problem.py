@@ -8,8 +8,10 @@ is the reference and :meth:`ShellProblem.full_displacement` returns that deviati
 
 Energy: ``Π(u; t) = Σ_e Π_e(u, growth^t) − t f·u`` with the element energy of
 :mod:`jaxmorph.shell.element` and f the dead external loads of :mod:`jaxmorph.shell.conditions`
-as a linear work term; prescribed values and loads are scaled by the continuation parameter t
-like the growth (λ^t). Boundary conditions: :mod:`jaxmorph.shell.conditions`.
+as a linear work term; follower pressures add ``−t p (V(u) − V(0))`` per cell to Π_e (V the
+volume under the deformed surface, a cubic in u: see
+:func:`~jaxmorph.shell.conditions.follower_pressure`); prescribed values and loads are scaled by
+the continuation parameter t like the growth (λ^t). Boundary conditions: :mod:`jaxmorph.shell.conditions`.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from jaxtyping import Array, Float
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material, per_cell
-from jaxmorph.shell.conditions import load_vector, shell_constraints
+from jaxmorph.shell.conditions import follower_table, load_vector, shell_constraints
 from jaxmorph.shell.element import (ShellQuadrature, cell_jacobians, deformation_gradients, reference_jacobians, reference_state,
                                     shell_frames, shell_quadrature)
 from jaxmorph.shell.growth import frame_array, stretch_array
@@ -75,8 +77,12 @@ class ShellProblem(ElementProblem):
     D: Float[Array, "P A 3"]
     weights: Float[Array, " P"]
     layer: np.ndarray = eqx.field(static=True, converter=lambda x: tuple(int(i) for i in np.asarray(x)))
-    # dead loads (N·3(p+1),), reference volume and midsurface area
+    # dead loads (N·3(p+1),); follower pressures: signed p (F,), in-plane weights, tables S of
+    # [x,ξ1 x,ξ2 x] on their surfaces (see conditions.follower_table); reference volume, area
     load: Float[Array, " n"]
+    follower: Float[Array, " F"]
+    w_plane: Float[Array, " Q"]
+    follower_S: Float[Array, "F Q A 3"]
     volume: Float[Array, ""]
     area: Float[Array, ""]
     order: int = eqx.field(static=True)
@@ -133,17 +139,26 @@ class ShellProblem(ElementProblem):
         J0 = reference_jacobians(Xe, ne, He, self.N, self.dN, self.zeta)
         return jnp.linalg.inv(J0), jnp.linalg.det(J0)
 
-    def _element_energy(self, Ue, Xe, ne, He, mat, Ginv, detG):
+    def _enclosed_volumes(self, Ue) -> Float[Array, " F"]:
+        """(1/3) ∫ x·n da over the cell's part of each follower surface, for unknowns Ue (6, p+1, 3)."""
+        M = jnp.einsum("Ai,fqAm->fqim", Ue.reshape(-1, 3), self.follower_S)
+        return jnp.einsum("q,fq->f", self.w_plane, jnp.linalg.det(M)) / 3.0
+
+    def _element_energy(self, Ue, Xe, ne, He, mat, Ginv, detG, fp):
         J0inv, detJ = self._geometry(Xe, ne, He)
         F = deformation_gradients(Ue.reshape(-1, 3), self.D, J0inv)
         psi = jax.vmap(lambda m, *a: m.reference_energy(*a))(mat, F, Ginv, detG)
-        return jnp.sum(self.weights * detJ * psi)
+        # the follower pressures' potential −p (V − V_ref), zero in the reference state
+        dV = self._enclosed_volumes(Ue) - self._enclosed_volumes(reference_state(Xe, ne, He, self.order))
+        return jnp.sum(self.weights * detJ * psi) - jnp.sum(fp * dV)
 
     def _element_args(self, U, t):
-        """Per-cell inputs for total nodal unknowns U (N, p+1, 3)."""
+        """Per-cell inputs for total nodal unknowns U (N, p+1, 3); fp (E, F) the t-scaled
+        follower pressures."""
         _, Ginv, detG = self.growth.at(t)
         c = self.cells
-        return (U[c], self.points[c], self.normals[c], self.thickness[c], self.material, Ginv, detG)
+        fp = jnp.broadcast_to(t * self.follower, (c.shape[0],) + self.follower.shape)
+        return (U[c], self.points[c], self.normals[c], self.thickness[c], self.material, Ginv, detG, fp)
 
     def external_work(self, u_free, t=1.0):
         """t f·(u − u_ref) (the dead loads' work)."""
@@ -156,13 +171,19 @@ class ShellProblem(ElementProblem):
     def _point_tangents(self, args):
         """F is linear in the unknowns (F = Σ_A U_A ⊗ b_A, b = D · J0⁻¹, A = (node, power)), so
         the cell Hessian is :func:`~jaxmorph.solve.problem.element_tangent` of a 9×9 autodiff
-        Hessian per point with weights w_p det J0."""
-        Ue, Xe, ne, He, mat, Gi, dG = args
+        Hessian per point with weights w_p det J0. A follower pressure's volume (1/3) det M with
+        M = Σ_A U_A ⊗ S_A is of the same form: its in-plane points are appended (b = S,
+        C = ∂²det/∂M², weights −p w_q / 3)."""
+        Ue, Xe, ne, He, mat, Gi, dG, fp = args
         J0inv, detJ = self._geometry(Xe, ne, He)
         b = jnp.einsum("pAm,pmK->pAK", self.D, J0inv)
         F = jnp.einsum("Ai,pAK->piK", Ue.reshape(-1, 3), b)
         C = jax.vmap(lambda m, *a: jax.hessian(m.reference_energy)(*a))(mat, F, Gi, dG)  # (P, i, K, j, L)
-        return C, self.weights * detJ, b
+        S = self.follower_S.reshape(-1, *self.follower_S.shape[2:])  # (F·Q, A, 3)
+        M = jnp.einsum("Ai,pAm->pim", Ue.reshape(-1, 3), S)
+        Cv = jax.vmap(jax.hessian(jnp.linalg.det))(M)
+        wv = (-fp[:, None] * self.w_plane[None, :] / 3.0).reshape(-1)
+        return (jnp.concatenate([C, Cv]), jnp.concatenate([self.weights * detJ, wv]), jnp.concatenate([b, S]))
 
     def self_intersections(self, u_full) -> int:
         """0: :func:`~jaxmorph.solve.solve` does not test shells. Their surfaces are tested by
@@ -198,7 +219,7 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
             (same class), apical layer first.
         bcs: :func:`~jaxmorph.shell.conditions.clamp`, ``symmetry_plane``, ``fix`` conditions.
         loads: :func:`~jaxmorph.shell.conditions.point_load`, ``surface_load``, ``self_weight``,
-            ``pressure``.
+            ``pressure`` (dead loads), ``follower_pressure`` (on the deformed surface).
         order: p, the polynomial order in ζ of the current position (p ≥ 2 recommended);
             default :func:`default_order` (from the thickness-to-curvature-radius ratio: p = 2
             on thin shells, up to 4 at H/R ≈ 0.75, where p = 2 is 6–18 % off Lamé).
@@ -261,11 +282,13 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
         raise ParameterError("every DOF is constrained: nothing to solve")
     pattern, scatter = reduced_pattern(mesh.cells, 3 * (order + 1), cons.free, cons.n_dofs)
     load = load_vector(mesh, loads, quad, order)
+    follower, follower_S = follower_table(loads, quad, order)
 
     return ShellProblem(points=pts, normals=nrm, thickness=H, cells=jnp.asarray(mesh.cells),
                         N=jnp.asarray(quad.N), dN=jnp.asarray(quad.dN), zeta=jnp.asarray(quad.zeta),
                         D=jnp.asarray(quad.D), weights=jnp.asarray(quad.weights), material=mat, growth=growth,
-                        load=jnp.asarray(load), free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
+                        load=jnp.asarray(load), follower=jnp.asarray(follower), w_plane=jnp.asarray(quad.w_plane),
+                        follower_S=jnp.asarray(follower_S), free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
                         fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter),
                         volume=jnp.asarray(volume), area=jnp.asarray(area), layer=quad.layer, pattern=pattern,
                         order=int(order), n_points=mesh.n_points)
