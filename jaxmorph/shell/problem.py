@@ -148,9 +148,12 @@ class ShellProblem(ElementProblem):
         J0inv, detJ = self._geometry(Xe, ne, He)
         F = deformation_gradients(Ue.reshape(-1, 3), self.D, J0inv)
         psi = jax.vmap(lambda m, *a: m.reference_energy(*a))(mat, F, Ginv, detG)
+        stored = jnp.sum(self.weights * detJ * psi)
+        if not self.follower.shape[0]:  # (static) no zero-sized volume terms without follower loads
+            return stored
         # the follower pressures' potential −p (V − V_ref), zero in the reference state
         dV = self._enclosed_volumes(Ue) - self._enclosed_volumes(reference_state(Xe, ne, He, self.order))
-        return jnp.sum(self.weights * detJ * psi) - jnp.sum(fp * dV)
+        return stored - jnp.sum(fp * dV)
 
     def _element_args(self, U, t):
         """Per-cell inputs for total nodal unknowns U (N, p+1, 3); fp (E, F) the t-scaled
@@ -179,6 +182,8 @@ class ShellProblem(ElementProblem):
         b = jnp.einsum("pAm,pmK->pAK", self.D, J0inv)
         F = jnp.einsum("Ai,pAK->piK", Ue.reshape(-1, 3), b)
         C = jax.vmap(lambda m, *a: jax.hessian(m.reference_energy)(*a))(mat, F, Gi, dG)  # (P, i, K, j, L)
+        if not self.follower.shape[0]:
+            return C, self.weights * detJ, b
         S = self.follower_S.reshape(-1, *self.follower_S.shape[2:])  # (F·Q, A, 3)
         M = jnp.einsum("Ai,pAm->pim", Ue.reshape(-1, 3), S)
         Cv = jax.vmap(jax.hessian(jnp.linalg.det))(M)
