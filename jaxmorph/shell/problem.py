@@ -80,9 +80,9 @@ class ShellProblem(ElementProblem):
     # dead loads (N·3(p+1),); follower pressures: signed p (F,), in-plane weights, tables S of
     # [x,ξ1 x,ξ2 x] on their surfaces (see conditions.follower_table); reference volume, area
     load: Float[Array, " n"]
-    follower: Float[Array, " F"]
+    follower: Float[Array, " F"] | None  # None without follower loads (no zero-sized leaves)
     w_plane: Float[Array, " Q"]
-    follower_S: Float[Array, "F Q A 3"]
+    follower_S: Float[Array, "F Q A 3"] | None
     volume: Float[Array, ""]
     area: Float[Array, ""]
     order: int = eqx.field(static=True)
@@ -149,7 +149,7 @@ class ShellProblem(ElementProblem):
         F = deformation_gradients(Ue.reshape(-1, 3), self.D, J0inv)
         psi = jax.vmap(lambda m, *a: m.reference_energy(*a))(mat, F, Ginv, detG)
         stored = jnp.sum(self.weights * detJ * psi)
-        if not self.follower.shape[0]:  # (static) no zero-sized volume terms without follower loads
+        if self.follower is None:  # no volume terms (and no zero-sized arrays) without follower loads
             return stored
         # the follower pressures' potential −p (V − V_ref), zero in the reference state
         dV = self._enclosed_volumes(Ue) - self._enclosed_volumes(reference_state(Xe, ne, He, self.order))
@@ -160,7 +160,7 @@ class ShellProblem(ElementProblem):
         follower pressures."""
         _, Ginv, detG = self.growth.at(t)
         c = self.cells
-        fp = jnp.broadcast_to(t * self.follower, (c.shape[0],) + self.follower.shape)
+        fp = None if self.follower is None else jnp.broadcast_to(t * self.follower, (c.shape[0],) + self.follower.shape)
         return (U[c], self.points[c], self.normals[c], self.thickness[c], self.material, Ginv, detG, fp)
 
     def external_work(self, u_free, t=1.0):
@@ -182,7 +182,7 @@ class ShellProblem(ElementProblem):
         b = jnp.einsum("pAm,pmK->pAK", self.D, J0inv)
         F = jnp.einsum("Ai,pAK->piK", Ue.reshape(-1, 3), b)
         C = jax.vmap(lambda m, *a: jax.hessian(m.reference_energy)(*a))(mat, F, Gi, dG)  # (P, i, K, j, L)
-        if not self.follower.shape[0]:
+        if self.follower is None:
             return C, self.weights * detJ, b
         S = self.follower_S.reshape(-1, *self.follower_S.shape[2:])  # (F·Q, A, 3)
         M = jnp.einsum("Ai,pAm->pim", Ue.reshape(-1, 3), S)
@@ -292,8 +292,9 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
     return ShellProblem(points=pts, normals=nrm, thickness=H, cells=jnp.asarray(mesh.cells),
                         N=jnp.asarray(quad.N), dN=jnp.asarray(quad.dN), zeta=jnp.asarray(quad.zeta),
                         D=jnp.asarray(quad.D), weights=jnp.asarray(quad.weights), material=mat, growth=growth,
-                        load=jnp.asarray(load), follower=jnp.asarray(follower), w_plane=jnp.asarray(quad.w_plane),
-                        follower_S=jnp.asarray(follower_S), free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
+                        load=jnp.asarray(load), follower=jnp.asarray(follower) if follower.size else None,
+                        w_plane=jnp.asarray(quad.w_plane),
+                        follower_S=jnp.asarray(follower_S) if follower.size else None, free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
                         fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter),
                         volume=jnp.asarray(volume), area=jnp.asarray(area), layer=quad.layer, pattern=pattern,
                         order=int(order), n_points=mesh.n_points)
