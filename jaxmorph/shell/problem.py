@@ -8,8 +8,10 @@ is the reference and :meth:`ShellProblem.full_displacement` returns that deviati
 
 Energy: ``Π(u; t) = Σ_e Π_e(u, growth^t) − t f·u`` with the element energy of
 :mod:`jaxmorph.shell.element` and f the dead external loads of :mod:`jaxmorph.shell.conditions`
-as a linear work term; prescribed values and loads are scaled by the continuation parameter t
-like the growth (λ^t). Boundary conditions: :mod:`jaxmorph.shell.conditions`.
+as a linear work term; follower pressures add ``−t p (V(u) − V(0))`` per cell to Π_e (V the
+volume under the deformed surface, a cubic in u: see
+:func:`~jaxmorph.shell.conditions.follower_pressure`); prescribed values and loads are scaled by
+the continuation parameter t like the growth (λ^t). Boundary conditions: :mod:`jaxmorph.shell.conditions`.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from jaxtyping import Array, Float
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material, per_cell
-from jaxmorph.shell.conditions import load_vector, shell_constraints
+from jaxmorph.shell.conditions import follower_table, load_vector, shell_constraints
 from jaxmorph.shell.element import (ShellQuadrature, cell_jacobians, deformation_gradients, reference_jacobians, reference_state,
                                     shell_frames, shell_quadrature)
 from jaxmorph.shell.growth import frame_array, stretch_array
@@ -31,7 +33,14 @@ from jaxmorph.shell.mesh import ShellMesh
 from jaxmorph.solve.assembly import reduced_pattern
 from jaxmorph.solve.problem import ElementProblem
 
-__all__ = ["ShellProblem", "shell_problem"]
+__all__ = ["ShellProblem", "shell_problem", "default_order", "ORDER_RULE"]
+
+#: (largest H/R, p): the through-thickness order :func:`default_order` picks. Measured against
+#: Lamé's thick sphere under internal pressure (tests/test_shell.py; octant cube-sphere, n = 8):
+#: the worst relative error of u_r on the inner, mid and outer surfaces for ν = 0.3 / 0.45 is
+#: p = 2 at H/R = 0.2: 0.03 % / 0.11 %; p = 3 at 0.4: 0.13 % / 0.20 %; p = 4 at 0.75: 0.15 % / 0.30 %;
+#: p = 5 at 0.9: – / 0.27 % (p = 2 at H/R = 0.75: 6 % / 18 %).
+ORDER_RULE = ((0.2, 2), (0.4, 3), (0.8, 4), (1.0, 5))
 
 
 def _layer_materials(material, n_cells: int, layer_of_point: np.ndarray) -> Material:
@@ -68,8 +77,12 @@ class ShellProblem(ElementProblem):
     D: Float[Array, "P A 3"]
     weights: Float[Array, " P"]
     layer: np.ndarray = eqx.field(static=True, converter=lambda x: tuple(int(i) for i in np.asarray(x)))
-    # dead loads (N·3(p+1),), reference volume and midsurface area
+    # dead loads (N·3(p+1),); follower pressures: signed p (F,), in-plane weights, tables S of
+    # [x,ξ1 x,ξ2 x] on their surfaces (see conditions.follower_table); reference volume, area
     load: Float[Array, " n"]
+    follower: Float[Array, " F"] | None  # None without follower loads (no zero-sized leaves)
+    w_plane: Float[Array, " Q"]
+    follower_S: Float[Array, "F Q A 3"] | None
     volume: Float[Array, ""]
     area: Float[Array, ""]
     order: int = eqx.field(static=True)
@@ -126,17 +139,29 @@ class ShellProblem(ElementProblem):
         J0 = reference_jacobians(Xe, ne, He, self.N, self.dN, self.zeta)
         return jnp.linalg.inv(J0), jnp.linalg.det(J0)
 
-    def _element_energy(self, Ue, Xe, ne, He, mat, Ginv, detG):
+    def _enclosed_volumes(self, Ue) -> Float[Array, " F"]:
+        """(1/3) ∫ x·n da over the cell's part of each follower surface, for unknowns Ue (6, p+1, 3)."""
+        M = jnp.einsum("Ai,fqAm->fqim", Ue.reshape(-1, 3), self.follower_S)
+        return jnp.einsum("q,fq->f", self.w_plane, jnp.linalg.det(M)) / 3.0
+
+    def _element_energy(self, Ue, Xe, ne, He, mat, Ginv, detG, fp):
         J0inv, detJ = self._geometry(Xe, ne, He)
         F = deformation_gradients(Ue.reshape(-1, 3), self.D, J0inv)
         psi = jax.vmap(lambda m, *a: m.reference_energy(*a))(mat, F, Ginv, detG)
-        return jnp.sum(self.weights * detJ * psi)
+        stored = jnp.sum(self.weights * detJ * psi)
+        if self.follower is None:  # no volume terms (and no zero-sized arrays) without follower loads
+            return stored
+        # the follower pressures' potential −p (V − V_ref), zero in the reference state
+        dV = self._enclosed_volumes(Ue) - self._enclosed_volumes(reference_state(Xe, ne, He, self.order))
+        return stored - jnp.sum(fp * dV)
 
     def _element_args(self, U, t):
-        """Per-cell inputs for total nodal unknowns U (N, p+1, 3)."""
+        """Per-cell inputs for total nodal unknowns U (N, p+1, 3); fp (E, F) the t-scaled
+        follower pressures."""
         _, Ginv, detG = self.growth.at(t)
         c = self.cells
-        return (U[c], self.points[c], self.normals[c], self.thickness[c], self.material, Ginv, detG)
+        fp = None if self.follower is None else jnp.broadcast_to(t * self.follower, (c.shape[0],) + self.follower.shape)
+        return (U[c], self.points[c], self.normals[c], self.thickness[c], self.material, Ginv, detG, fp)
 
     def external_work(self, u_free, t=1.0):
         """t f·(u − u_ref) (the dead loads' work)."""
@@ -149,13 +174,21 @@ class ShellProblem(ElementProblem):
     def _point_tangents(self, args):
         """F is linear in the unknowns (F = Σ_A U_A ⊗ b_A, b = D · J0⁻¹, A = (node, power)), so
         the cell Hessian is :func:`~jaxmorph.solve.problem.element_tangent` of a 9×9 autodiff
-        Hessian per point with weights w_p det J0."""
-        Ue, Xe, ne, He, mat, Gi, dG = args
+        Hessian per point with weights w_p det J0. A follower pressure's volume (1/3) det M with
+        M = Σ_A U_A ⊗ S_A is of the same form: its in-plane points are appended (b = S,
+        C = ∂²det/∂M², weights −p w_q / 3)."""
+        Ue, Xe, ne, He, mat, Gi, dG, fp = args
         J0inv, detJ = self._geometry(Xe, ne, He)
         b = jnp.einsum("pAm,pmK->pAK", self.D, J0inv)
         F = jnp.einsum("Ai,pAK->piK", Ue.reshape(-1, 3), b)
         C = jax.vmap(lambda m, *a: jax.hessian(m.reference_energy)(*a))(mat, F, Gi, dG)  # (P, i, K, j, L)
-        return C, self.weights * detJ, b
+        if self.follower is None:
+            return C, self.weights * detJ, b
+        S = self.follower_S.reshape(-1, *self.follower_S.shape[2:])  # (F·Q, A, 3)
+        M = jnp.einsum("Ai,pAm->pim", Ue.reshape(-1, 3), S)
+        Cv = jax.vmap(jax.hessian(jnp.linalg.det))(M)
+        wv = (-fp[:, None] * self.w_plane[None, :] / 3.0).reshape(-1)
+        return (jnp.concatenate([C, Cv]), jnp.concatenate([self.weights * detJ, wv]), jnp.concatenate([b, S]))
 
     def self_intersections(self, u_full) -> int:
         """0: :func:`~jaxmorph.solve.solve` does not test shells. Their surfaces are tested by
@@ -172,7 +205,15 @@ class ShellProblem(ElementProblem):
         return jnp.mean(self.material.shear_modulus) * self.volume / jnp.sqrt(self.area)
 
 
-def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, layers=None,
+def default_order(mesh: ShellMesh) -> int:
+    """The through-thickness order p for ``mesh``: from its largest thickness-to-radius-of-
+    curvature ratio r = max_a H_a κ_a (κ from :meth:`ShellMesh.curvature`) by :data:`ORDER_RULE`:
+    p = 2 for r ≤ 0.2, 3 for r ≤ 0.4, 4 for r ≤ 0.8, 5 for r ≤ 1, else 6."""
+    r = float(np.max(np.asarray(mesh.thickness) * mesh.curvature())) if mesh.n_cells else 0.0
+    return next((p for limit, p in ORDER_RULE if r <= limit), ORDER_RULE[-1][1] + 1)
+
+
+def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None = None, layers=None,
                   plane: str | int = "full", n_gauss: int | None = None, stretches=None, frames=None,
                   axis=None) -> ShellProblem:
     """Assemble a :class:`ShellProblem`.
@@ -183,8 +224,10 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
             (same class), apical layer first.
         bcs: :func:`~jaxmorph.shell.conditions.clamp`, ``symmetry_plane``, ``fix`` conditions.
         loads: :func:`~jaxmorph.shell.conditions.point_load`, ``surface_load``, ``self_weight``,
-            ``pressure``.
-        order: p, the polynomial order in ζ of the current position (p ≥ 2 recommended).
+            ``pressure`` (dead loads), ``follower_pressure`` (on the deformed surface).
+        order: p, the polynomial order in ζ of the current position (p ≥ 2 recommended);
+            default :func:`default_order` (from the thickness-to-curvature-radius ratio: p = 2
+            on thin shells, up to 4 at H/R ≈ 0.75, where p = 2 is 6–18 % off Lamé).
         layers: interior layer interfaces in ζ (e.g. [0.0]: two equal layers); the thickness rule
             is split there and ``material`` may differ per layer.
         plane: in-plane rule, "full" (6 points, degree 4) or "reduced" (3 points).
@@ -196,6 +239,7 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
         axis: the in-plane reference direction e_z (projected): (3,), (E, Q, T, 3) or a callable
             of the reference points X (E, Q, T, 3) -> (E, Q, T, 3); default the global x axis.
     """
+    order = default_order(mesh) if order is None else int(order)
     quad = shell_quadrature(order, plane, layers, n_gauss)
     E, Q, T = mesh.n_cells, quad.n_plane, quad.n_thick
     P = Q * T
@@ -243,11 +287,14 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int = 2, l
         raise ParameterError("every DOF is constrained: nothing to solve")
     pattern, scatter = reduced_pattern(mesh.cells, 3 * (order + 1), cons.free, cons.n_dofs)
     load = load_vector(mesh, loads, quad, order)
+    follower, follower_S = follower_table(loads, quad, order)
 
     return ShellProblem(points=pts, normals=nrm, thickness=H, cells=jnp.asarray(mesh.cells),
                         N=jnp.asarray(quad.N), dN=jnp.asarray(quad.dN), zeta=jnp.asarray(quad.zeta),
                         D=jnp.asarray(quad.D), weights=jnp.asarray(quad.weights), material=mat, growth=growth,
-                        load=jnp.asarray(load), free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
+                        load=jnp.asarray(load), follower=jnp.asarray(follower) if follower.size else None,
+                        w_plane=jnp.asarray(quad.w_plane),
+                        follower_S=jnp.asarray(follower_S) if follower.size else None, free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
                         fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter),
                         volume=jnp.asarray(volume), area=jnp.asarray(area), layer=quad.layer, pattern=pattern,
                         order=int(order), n_points=mesh.n_points)
