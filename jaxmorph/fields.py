@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.elements.linalg3 import det3
 from jaxmorph.solid import point_deformation_gradients
 
 __all__ = ["cell_means", "cell_principal_stresses", "max_principal_stress", "solution_fields", "vtu_cell_data"]
@@ -28,7 +29,7 @@ def cell_means(problem, u_full):
         F = point_deformation_gradients(ue, dNdX, mat, Gi, dG, problem.plane)
         sig = jax.vmap(mat.cauchy)(F, Gi, dG)
         w = wdet / jnp.sum(wdet)
-        J = jnp.linalg.det(F)
+        J = det3(F)
         return jnp.einsum("q,qij->ij", w, sig), jnp.sum(w * J), jnp.sum(w * dG)
 
     return jax.vmap(one)(ue, problem.dNdX, problem.wdet, problem.material, Ginv, detG)

@@ -47,3 +47,17 @@ def test_quadrature_exact_to_its_degree(shape, dim, degree):
             continue
         val = np.sum(w * np.prod(p ** np.array(alpha), axis=1))
         assert abs(val - _simplex_monomial(alpha)) < 1e-12, (alpha, val)
+
+
+def test_closed_form_3x3_determinant_and_inverse_match_lapack():
+    import jax
+    import jax.numpy as jnp
+
+    from jaxmorph.elements.linalg3 import det3, inv3
+
+    A = np.random.default_rng(7).normal(size=(5, 4, 3, 3))
+    np.testing.assert_allclose(np.asarray(det3(jnp.asarray(A))), np.linalg.det(A), rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(inv3(jnp.asarray(A))), np.linalg.inv(A), rtol=1e-11, atol=1e-12)
+    # the derivative of det is the cofactor matrix: d det/dA = det(A) A^-T
+    g = np.asarray(jax.grad(lambda M: det3(M))(jnp.asarray(A[0, 0])))
+    np.testing.assert_allclose(g, np.linalg.det(A[0, 0]) * np.linalg.inv(A[0, 0]).T, rtol=1e-12)

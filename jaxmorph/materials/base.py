@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import ParameterError
 
 
@@ -51,7 +52,7 @@ def lame_from_E_nu(E, nu):
 
 def safe_log_det(A):
     """(J, ln J) with ln J finite (0) where J ≤ 0 so that where-masked gradients stay NaN-free."""
-    J = jnp.linalg.det(A)
+    J = det3(A)
     ok = J > 0
     return J, ok, jnp.log(jnp.where(ok, J, 1.0))
 
@@ -97,7 +98,7 @@ class Hyperelastic(Material):
     def cauchy(self, F, Ginv, detG):
         """Cauchy stress σ = (1/J_A) (∂W/∂A) Aᵀ of the current state (3×3)."""
         A = F @ Ginv
-        return self.pk1_elastic(A) @ A.T / jnp.linalg.det(A)
+        return self.pk1_elastic(A) @ A.T / det3(A)
 
 
 def per_cell(material: Material, n_cells: int) -> Material:

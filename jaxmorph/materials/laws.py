@@ -9,8 +9,16 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxmorph.materials.base import (Hyperelastic, Material, check_poisson, check_positive, is_concrete,
-                                     lame_from_E_nu, safe_log_det)
+from jaxmorph.elements.linalg3 import inv3
+from jaxmorph.materials.base import (
+    Hyperelastic,
+    Material,
+    check_poisson,
+    check_positive,
+    is_concrete,
+    lame_from_E_nu,
+    safe_log_det,
+)
 
 _INF = jnp.inf
 
@@ -158,7 +166,7 @@ class LinearElastic(Material):
     @staticmethod
     def _strain(F, Ginv):
         """ε − ε_g = (sym F − I) − (G − I)."""
-        return 0.5 * (F + F.T) - jnp.linalg.inv(Ginv)
+        return 0.5 * (F + F.T) - inv3(Ginv)
 
     def energy(self, A):
         return self._quadratic(0.5 * (A + A.T) - jnp.eye(3))

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.elements import element_geometry
+from jaxmorph.elements.linalg3 import det3
 from jaxmorph.solid import deformation_gradient
 
 
@@ -18,7 +19,7 @@ def deformed_volume(mesh, u, degree: int = 4):
     import jax
 
     F = jax.vmap(deformation_gradient)(ue, jnp.asarray(geo.dNdX))
-    return jnp.sum(jnp.asarray(geo.wdet) * jnp.linalg.det(F))
+    return jnp.sum(jnp.asarray(geo.wdet) * det3(F))
 
 
 def fit_circle(points) -> tuple[np.ndarray, float]:

@@ -22,12 +22,20 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.elements.linalg3 import det3, inv3
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material, per_cell
 from jaxmorph.shell.conditions import follower_table, load_vector, shell_constraints
-from jaxmorph.shell.element import (ShellQuadrature, cell_jacobians, deformation_gradients, reference_jacobians, reference_state,
-                                    shell_frames, shell_quadrature)
+from jaxmorph.shell.element import (
+    ShellQuadrature,
+    cell_jacobians,
+    deformation_gradients,
+    reference_jacobians,
+    reference_state,
+    shell_frames,
+    shell_quadrature,
+)
 from jaxmorph.shell.growth import frame_array, stretch_array
 from jaxmorph.shell.mesh import ShellMesh
 from jaxmorph.solve.assembly import reduced_pattern
@@ -137,12 +145,12 @@ class ShellProblem(ElementProblem):
     # -- energy -----------------------------------------------------------------------------
     def _geometry(self, Xe, ne, He):
         J0 = reference_jacobians(Xe, ne, He, self.N, self.dN, self.zeta)
-        return jnp.linalg.inv(J0), jnp.linalg.det(J0)
+        return inv3(J0), det3(J0)
 
     def _enclosed_volumes(self, Ue) -> Float[Array, " F"]:
         """(1/3) ∫ x·n da over the cell's part of each follower surface, for unknowns Ue (6, p+1, 3)."""
         M = jnp.einsum("Ai,fqAm->fqim", Ue.reshape(-1, 3), self.follower_S)
-        return jnp.einsum("q,fq->f", self.w_plane, jnp.linalg.det(M)) / 3.0
+        return jnp.einsum("q,fq->f", self.w_plane, det3(M)) / 3.0
 
     def _element_energy(self, Ue, Xe, ne, He, mat, Ginv, detG, fp):
         J0inv, detJ = self._geometry(Xe, ne, He)
@@ -186,7 +194,7 @@ class ShellProblem(ElementProblem):
             return C, self.weights * detJ, b
         S = self.follower_S.reshape(-1, *self.follower_S.shape[2:])  # (F·Q, A, 3)
         M = jnp.einsum("Ai,pAm->pim", Ue.reshape(-1, 3), S)
-        Cv = jax.vmap(jax.hessian(jnp.linalg.det))(M)
+        Cv = jax.vmap(jax.hessian(det3))(M)
         wv = (-fp[:, None] * self.w_plane[None, :] / 3.0).reshape(-1)
         return (jnp.concatenate([C, Cv]), jnp.concatenate([self.weights * detJ, wv]), jnp.concatenate([b, S]))
 

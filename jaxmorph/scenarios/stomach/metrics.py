@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.elements import element_geometry
+from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import MeshError
 from jaxmorph.fields import max_principal_stress
 from jaxmorph.mesh import Mesh
@@ -178,7 +179,7 @@ class BendingMetrics(eqx.Module):
         """Deformed volume (area in 2D) of each region (``region_names`` order) and the total."""
         x = jnp.asarray(x)
         F = jnp.einsum("ead,eqak->eqdk", x[self.cells], self.dNdX)
-        dv = jnp.sum(self.wdet * jnp.linalg.det(F), axis=1)  # (E,)
+        dv = jnp.sum(self.wdet * det3(F), axis=1)  # (E,)
         return self.region_w @ dv, jnp.sum(dv)
 
     def volume_ratio(self, x, reference=None):
