@@ -91,8 +91,19 @@ def _plane_stress_log_stretch_jvp(primals, tangents):
     return s, jnp.where(ok, -jnp.where(ok, dg, 0.0) / jnp.where(ok, h, 1.0), 0.0)
 
 
+@jax.custom_jvp
 def plane_stress_energy(F2: Float[Array, "2 2"], Ginv: Float[Array, "3 3"], detG: Float[Array, ""],
                         mat: Material) -> Float[Array, ""]:
     """ψ_ps(F₂) = min_λ₃ ψ(F₂ ⊕ λ₃), per unit reference volume (modulus units), twice
     differentiable in every argument."""
     return _psi_s(plane_stress_log_stretch(F2, Ginv, detG, mat), F2, Ginv, detG, mat)
+
+
+@plane_stress_energy.defjvp
+def _plane_stress_energy_jvp(primals, tangents):
+    """The envelope theorem: ∂ψ/∂s = 0 at s*, so dψ_ps = ∂ψ/∂p (s*, p) · ṗ with s* held. The rule
+    is differentiated for the tangent (second derivatives), where s*(p) enters through its own
+    implicit-function rule, once: without this rule JAX differentiated that rule again inside
+    itself, and the plane-stress tangent took 4x as long to compile."""
+    s = plane_stress_log_stretch(*primals)
+    return jax.jvp(lambda *p: _psi_s(s, *p), primals, tangents)
