@@ -262,6 +262,7 @@ def _neo_hookean_sphere_inflation(a, b, p, mu, lam, degree=10, n_quad=40):
     return float(a + Va @ c), float(b + Vb @ c)
 
 
+@pytest.mark.slow  # ~17 s with an empty cache; the first-order follower test keeps the path in the default suite
 def test_follower_pressure_inflates_a_sphere_like_the_exact_neo_hookean_answer():
     # H/R = 0.1, p = 0.03 E: the inner radius grows by 17.7 %; a dead load of the same size is
     # 4.6 % short of it (measured), the follower load within 1e-4 (n = 4: 4e-5, n = 8: 3e-6)
