@@ -73,6 +73,7 @@ def test_grad_inside_jit_equals_eager():
     np.testing.assert_allclose(np.asarray(g_jit), np.asarray(g), rtol=1e-9)
 
 
+@pytest.mark.slow  # cold-cache compilation ~20-35 s: the default suite was 12.3 min on a fresh clone
 def test_shell_reference_geometry_is_differentiable():
     """The shell computes its geometry in JAX from the midsurface points, normals and
     thicknesses, so the equilibrium's derivative in a thickness scale agrees with central

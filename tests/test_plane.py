@@ -38,6 +38,7 @@ def _solved(mesh, bcs, plane, stretches=None):
     return p, np.asarray(res.u), np.asarray(F)
 
 
+@pytest.mark.slow  # cold-cache compilation ~20-35 s: the default suite was 12.3 min on a fresh clone
 def test_free_grown_square_plane_stress_is_stress_free_affine():
     mesh = unit_square(2, "tri6")
     p, u, F = _solved(mesh, _pins(mesh), "stress", STRETCH)

@@ -203,6 +203,7 @@ def _octant_sphere(n, H, loads, nu=0.3):
     return m, shell_problem(m, NeoHookean.from_E_nu(1.0, nu), bcs, loads)
 
 
+@pytest.mark.slow  # cold-cache compilation ~20-35 s: the default suite was 12.3 min on a fresh clone
 def test_follower_pressure_is_the_dead_pressure_to_first_order_with_an_exact_tangent():
     m, dead = _octant_sphere(2, 0.25, [pressure(1e-3)])
     _, fol = _octant_sphere(2, 0.25, [follower_pressure(1e-3)])

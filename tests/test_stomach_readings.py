@@ -56,6 +56,7 @@ def test_wall_frames_are_tangent_outward_normal_z():
     assert section_mesh(Stomach2DParams(liver="absent"))[0].region("liver").size == 0
 
 
+@pytest.mark.slow  # cold-cache compilation ~20-35 s: the default suite was 12.3 min on a fresh clone
 def test_pins_are_load_free_so_the_measures_do_not_depend_on_them():
     case = STUDIES["location"][1][2]  # the left mesoderm grown
     a, _, _ = run_case(case, Stomach2DModel(Stomach2DParams()), progress=None)
