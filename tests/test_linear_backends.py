@@ -252,3 +252,40 @@ def test_release_and_threads(name):
     for t in threads:
         t.join()
     assert len(out) == 2 and max(max(v) for v in out.values()) <= 1e-10
+
+
+@pytest.mark.skipif("pardiso" not in linear.BACKENDS, reason="MKL Pardiso not installed")
+def test_pardiso_mixed_precision_matches_double():
+    """Float32 factors refined in float64 give what float64 factors give (to round-off), on an
+    elasticity tangent and on an indefinite matrix, and report that they were float32."""
+    for A in (elasticity_2d(24), laplacian_2d(20, shift=_shift_41())):
+        mixed, data, A = _make("pardiso", A)
+        double, _, _ = _make("pardiso-double", A)
+        B = np.random.default_rng(5).standard_normal((A.shape[0], 2))
+        xm, xd = mixed.solve(data, B), double.solve(data, B)
+        assert mixed.info()["precision"] == "single" and double.info()["precision"] == "double"
+        assert mixed.info()["double_fallbacks"] == 0 and mixed.info()["mixed_refinement_steps"] >= 1
+        # as accurate as the float64 solve: same residual to a small factor, same answer
+        assert _relres(A, xm, B) <= 4 * max(_relres(A, xd, B), 1e-15)
+        assert np.linalg.norm(xm - xd) <= 1e-11 * np.linalg.norm(xd)
+
+
+@pytest.mark.skipif("pardiso" not in linear.BACKENDS, reason="MKL Pardiso not installed")
+def test_pardiso_mixed_precision_falls_back_to_double():
+    """A matrix too ill-conditioned for float32 factors (κ ≈ 4e9: a 1-D Neumann Laplacian plus
+    1e-9 I, where float32 rounding of the entries already changes the matrix more than the
+    shift) is factorised again in float64, and the answer is still right."""
+    m = 200
+    T = sp.diags([-np.ones(m - 1), np.r_[1.0, 2 * np.ones(m - 2), 1.0], -np.ones(m - 1)], [-1, 0, 1])
+    A = (T + 1e-9 * sp.identity(m)).tocsr()
+    be, data, A = _make("pardiso", A)
+    b = np.random.default_rng(6).standard_normal(m)
+    x = be.solve(data, b)
+    info = be.info()
+    assert info["double_fallbacks"] == 1 and info["precision"] == "double"
+    xd = np.linalg.solve(A.toarray(), b)
+    assert np.linalg.norm(x - xd) <= 1e-6 * np.linalg.norm(xd)  # κ·ε64 ≈ 1e-6
+    # the next solve with the same values keeps the float64 factors (no second factorisation)
+    n_fact = be.factorizations
+    be.solve(data, 2 * b)
+    assert be.factorizations == n_fact and be.info()["double_fallbacks"] == 1
