@@ -56,20 +56,23 @@ class SparsePattern:
 
     def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray):
         self.n = int(n)
-        self.indptr = np.asarray(indptr, dtype=np.int64)
-        self.indices = np.asarray(indices, dtype=np.int64)
+        # int32 where it fits (every mesh here): half the memory of int64 (83 of the 166 MiB
+        # the fine stomach's pattern took), and what scipy and Pardiso take without a copy
+        itype = np.int32 if max(self.n, int(np.asarray(indptr)[-1])) < 2**31 - 1 else np.int64
+        self.indptr = np.ascontiguousarray(indptr, dtype=itype)
+        self.indices = np.ascontiguousarray(indices, dtype=itype)
         self.nnz = int(self.indices.size)
         h = hashlib.sha1()
         h.update(np.int64(self.n).tobytes())
         h.update(self.indptr.tobytes())
         h.update(self.indices.tobytes())
         self._digest = h.hexdigest()
-        rows = np.repeat(np.arange(self.n), np.diff(self.indptr))
+        rows = self.rows
         #: positions of the upper triangle (col >= row) within the CSR data, in CSR order
-        self.upper = np.nonzero(self.indices >= rows)[0]
-        self.rows = rows
+        self.upper = np.nonzero(self.indices >= rows)[0].astype(itype)
         #: position of each diagonal entry within the CSR data
-        self.diag = np.nonzero(self.indices == rows)[0]
+        self.diag = np.nonzero(self.indices == rows)[0].astype(itype)
+        del rows
         if self.diag.size != self.n:
             raise ValueError("pattern lacks diagonal entries")
         with _STORES_LOCK:
@@ -78,6 +81,12 @@ class SparsePattern:
                 store = _STORES[self._digest] = _SolverStore()
         self._store = store  # strong: the store lives while a pattern with this content does
         store.patterns.add(self)
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The row of each stored entry, (nnz,): computed when asked, not kept (as large as
+        ``indices``)."""
+        return np.repeat(np.arange(self.n, dtype=self.indices.dtype), np.diff(self.indptr))
 
     @property
     def digest(self) -> str:
