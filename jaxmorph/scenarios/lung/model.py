@@ -44,7 +44,7 @@ from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungRes
 from jaxmorph.shell import fix, shell_problem, symmetry_plane
 from jaxmorph.solve import Continuation, NewtonOptions, solve
 from jaxmorph.solve.implicit import equilibrium
-from jaxmorph.transport import diffusion_operator, facet_quadrature, solve_diffusion
+from jaxmorph.transport import DiffusionOperator, diffusion_operator, facet_quadrature, solve_diffusion
 from jaxmorph.transport import edge_midpoints
 from jaxmorph.elements import get_element
 
@@ -201,13 +201,20 @@ class LungModel:
         Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (self.roi.n_cells,))
         return self.operator.solve(Dc, jnp.reshape(jnp.asarray(k, jnp.float64), (1,)))
 
-    def flux(self, D, k) -> Float[Array, " n_shell"]:
-        """q = −n·D∇c into the epithelium at the shell nodes (P1 projection of the residual)."""
+    def flux(self, D, k, operator: DiffusionOperator | None = None,
+             projection: FluxProjection | None = None) -> Float[Array, " n_shell"]:
+        """q = −n·D∇c into the epithelium at the shell nodes (P1 projection of the residual).
+
+        ``operator``/``projection``: the transport operator and flux projection of the ROI mesh
+        with moved nodes (same cells and boundary sets; see
+        :mod:`jaxmorph.scenarios.lung.growth_steps`); default those of the reference mesh."""
+        op = self.operator if operator is None else operator
+        proj = self.projection if projection is None else projection
         Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (self.roi.n_cells,))
         kk = jnp.reshape(jnp.asarray(k, jnp.float64), (1,))
-        c = self.operator.solve(Dc, kk)
-        r = self.operator.reaction(Dc, c, kk)
-        return -self.projection(r)
+        c = op.solve(Dc, kk)
+        r = op.reaction(Dc, c, kk)
+        return -proj(r)
 
     def transport_solution(self):
         """The numpy :class:`~jaxmorph.transport.DiffusionSolution` (for output and checks)."""
@@ -215,11 +222,20 @@ class LungModel:
         return solve_diffusion(self.roi, p.D, {"epithelium": 0.0}, {"pleura": p.k})
 
     # -- growth --------------------------------------------------------------------------------
-    def stretches(self, q, beta) -> Float[Array, "E Q T 3"]:
+    def in_plane_stretch(self, q, beta) -> Float[Array, "E Q T"]:
+        """λ = 1 + β w(ζ) q / q_ref at every shell point, for the flux q (n_shell,) at the nodes."""
         prob = self.base_problem
         qq = jnp.einsum("qa,ea->eq", prob.N, q[prob.cells])  # (E, Q)
-        lam = 1.0 + beta * qq[:, :, None] * self.weight[None, None, :] / self.params.reference_flux
+        return 1.0 + beta * qq[:, :, None] * self.weight[None, None, :] / self.params.reference_flux
+
+    def stretches(self, q, beta) -> Float[Array, "E Q T 3"]:
+        lam = self.in_plane_stretch(q, beta)
         return jnp.stack([lam, lam, jnp.ones_like(lam)], axis=-1)
+
+    def grown_problem(self, lam: Float[Array, "E Q T"]):
+        """The shell problem with the in-plane growth stretch field ``lam``: G = diag(λ, λ, 1) in
+        the reference shell frame (e.g. an accumulated stretch of several growth steps)."""
+        return self.base_problem.with_stretches(jnp.stack([lam, lam, jnp.ones_like(lam)], axis=-1))
 
     def problem(self, theta: dict | None = None):
         th = self.theta() if theta is None else theta
