@@ -6,11 +6,13 @@ tip is shown. Darker colours mean higher flux, as in the thesis's Fig. 5.11–5.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
 from jaxmorph.plot.figures import _TRI6_SPLIT, _mpl, _save
 
-__all__ = ["plot_flux_map", "plot_shell"]
+__all__ = ["plot_flux_map", "plot_shell", "plot_tip_profiles"]
 
 
 def _mirror(points: np.ndarray, cells: np.ndarray, values: np.ndarray | None = None):
@@ -113,6 +115,44 @@ def plot_shell(ref_mid: np.ndarray, def_mid: np.ndarray, cells: np.ndarray, valu
         ax.set_title(name + "; dashed: reference")
         if k == 1:
             fig.colorbar(pc, ax=ax, label=label)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_tip_profiles(basal: Sequence[np.ndarray], flux: Sequence[np.ndarray], xz: np.ndarray, yz: np.ndarray,
+                      path, title: str = "", patterns: Sequence[str] = (), z_min: float | None = None):
+    """Iterated growth: the basal profile of the tip in the x–z and y–z sections after every step
+    (``basal``: (n, 3) per state, step 0 the reference, dashed), and the flux that drove each step
+    along the x–z section against x (``flux``: (n,) per step, ``patterns`` its classification).
+    ``xz``/``yz``: node indices along the sections (the y–z meridian is mirrored); ``z_min``: lower
+    limit of the profile views (µm)."""
+    m = _mpl()
+    fig = m["Figure"](figsize=(14.0, 4.6))
+    fig.subplots_adjust(wspace=0.35)
+    cmap = m["matplotlib"].colormaps["viridis"]
+    n = len(basal) - 1
+    colour = [cmap(k / max(n, 1)) for k in range(n + 1)]
+    axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
+    for k, b in enumerate(basal):
+        style = dict(color="k", ls="--", lw=1.0) if k == 0 else dict(color=colour[k], lw=1.2)
+        axes[0].plot(b[xz, 0], b[xz, 2], **style, label="reference" if k == 0 else None)
+        y = np.concatenate([-b[yz, 1], b[yz[::-1], 1]])
+        axes[1].plot(y, np.concatenate([b[yz, 2], b[yz[::-1], 2]]), **style)
+    for k, q in enumerate(flux, start=1):
+        lab = f"step {k}" + (f": {patterns[k - 1]}" if len(patterns) >= k else "")
+        axes[2].plot(basal[k - 1][xz, 0], q[xz], color=colour[k], lw=1.2, label=lab)
+    for ax, (xl, yl, name) in zip(axes, (("x (µm)", "z (µm)", "x–z section (basal)"),
+                                         ("y (µm)", "z (µm)", "y–z section (basal, mirrored)"),
+                                         ("x (µm)", "q / k", "flux driving each step, x–z section"))):
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_title(name)
+        if ax is not axes[2]:
+            ax.set_aspect("equal")
+            if z_min is not None:
+                ax.set_ylim(bottom=z_min)
+    axes[2].legend(fontsize=7, loc="best")
     if title:
         fig.suptitle(title)
     return _save(fig, path)
