@@ -48,7 +48,7 @@ from jaxmorph.transport import DiffusionOperator, diffusion_operator, facet_quad
 from jaxmorph.transport import edge_midpoints
 from jaxmorph.elements import get_element
 
-__all__ = ["LungParams", "LungModel", "PROFILES", "FluxProjection"]
+__all__ = ["LungParams", "LungModel", "PROFILES", "FluxProjection", "epithelial_flux"]
 
 PROFILES = ("uniform", "basal", "apical")
 
@@ -130,6 +130,15 @@ class FluxProjection(eqx.Module):
                                                                                      phi_m.shape[0] - 1)])
 
 
+def epithelial_flux(operator: DiffusionOperator, projection: FluxProjection, D, k) -> Float[Array, " n_out"]:
+    """q = −n·D∇c into the epithelium at the projection's output nodes, for a uniform (or per-cell)
+    diffusivity D and the pleural production k (a pure function of its pytree arguments)."""
+    Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (operator.cells.shape[0],))
+    kk = jnp.reshape(jnp.asarray(k, jnp.float64), (1,))
+    c = operator.solve(Dc, kk)
+    return -projection(operator.reaction(Dc, c, kk))
+
+
 def _flux_projection(mesh, name: str, out_nodes: np.ndarray) -> FluxProjection:
     fq = facet_quadrature(mesh, name)
     fac = fq.facets
@@ -208,13 +217,8 @@ class LungModel:
         ``operator``/``projection``: the transport operator and flux projection of the ROI mesh
         with moved nodes (same cells and boundary sets; see
         :mod:`jaxmorph.scenarios.lung.growth_steps`); default those of the reference mesh."""
-        op = self.operator if operator is None else operator
-        proj = self.projection if projection is None else projection
-        Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (self.roi.n_cells,))
-        kk = jnp.reshape(jnp.asarray(k, jnp.float64), (1,))
-        c = op.solve(Dc, kk)
-        r = op.reaction(Dc, c, kk)
-        return -proj(r)
+        return epithelial_flux(self.operator if operator is None else operator,
+                               self.projection if projection is None else projection, D, k)
 
     def transport_solution(self):
         """The numpy :class:`~jaxmorph.transport.DiffusionSolution` (for output and checks)."""
