@@ -152,7 +152,7 @@ def plot_tip_profiles(basal: Sequence[np.ndarray], flux: Sequence[np.ndarray], x
             ax.set_aspect("equal")
             if z_min is not None:
                 ax.set_ylim(bottom=z_min)
-    axes[2].legend(fontsize=7, loc="best")
+    axes[2].legend(fontsize=7, loc="lower center", ncol=2)
     if title:
         fig.suptitle(title)
     return _save(fig, path)

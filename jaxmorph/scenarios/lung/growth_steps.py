@@ -44,7 +44,7 @@ from jaxtyping import Array, Float
 from jaxmorph.elements import get_element
 from jaxmorph.elements.linalg3 import det3, inv3
 from jaxmorph.errors import ConvergenceError, MeshError, ParameterError
-from jaxmorph.scenarios.lung.model import FluxProjection, LungModel, LungParams
+from jaxmorph.scenarios.lung.model import FluxProjection, LungModel, LungParams, epithelial_flux
 from jaxmorph.scenarios.lung.pattern import classify_flux
 from jaxmorph.solve import NewtonOptions
 from jaxmorph.solve.continuation import Start
@@ -192,22 +192,25 @@ def initial_state(model: LungModel) -> GrowthState:
                        jnp.zeros(model.shell_mesh.n_points), X, jnp.asarray(1.0), 0)
 
 
+@eqx.filter_jit
+def _transport(motion: MeshMotion, moved: MovedTransport, X, d, D, k, frozen_q):
+    """Moved transport nodes x = X + extension of d (n_shell, 3), their min det ratio, and the flux
+    q (n_shell,) on them (or ``frozen_q``): one compiled program per mesh."""
+    x = X + motion(d)
+    q = epithelial_flux(*moved.at(x), D, k) if frozen_q is None else jnp.asarray(frozen_q)
+    return x, moved.jacobian_ratio(x), q
+
+
 def growth_step(model: LungModel, motion: MeshMotion, moved: MovedTransport, theta: dict, state: GrowthState,
                 n_steps: int, frozen_q=None, opts: NewtonOptions = NewtonOptions()) -> GrowthState:
     """One growth step from ``state`` (module docstring, items 1–4). ``frozen_q``: use this flux
     (n_shell,) instead of re-solving the transport (e.g. step 0's: the frozen-transport check)."""
     i = state.step + 1
-    prob0 = model.base_problem
-    d = state.problem.surface(state.u, 1.0) - prob0.reference_surface(1.0)  # basal displacement
-    x = jnp.asarray(model.roi.points) + motion(d)
-    ratio = moved.jacobian_ratio(x)
+    d = state.problem.surface(state.u, 1.0) - model.base_problem.reference_surface(1.0)  # basal displacement
+    x, ratio, q = _transport(motion, moved, jnp.asarray(model.roi.points), d, theta["D"], theta["k"], frozen_q)
     x = _check(x, ~(ratio > 0), f"growth step {i}: a tet of the mesenchyme inverts as it follows the grown "
                                 "epithelium", lambda: f" (min det ratio {float(ratio):.3g}): the tip nears the "
                                                       "pleura; lower beta or use a larger L")
-    if frozen_q is None:
-        q = model.flux(theta["D"], theta["k"], *moved.at(x))
-    else:
-        q = jnp.asarray(frozen_q)
     base = model.in_plane_stretch(q, theta["beta"])
     base = _check(base, ~(jnp.min(base) > 0), f"growth step {i}: the growth law gives a stretch <= 0",
                   lambda: f" (min {float(jnp.min(base)):.3g}); lower |beta|", ParameterError)
