@@ -277,6 +277,9 @@ def _cmd_lung(args) -> int:
             args.lumen_axes = tuple(parse_numbers(text, "--lumen-axes (semi-axes A,B)", count=2))
             if not all(v > 0 for v in args.lumen_axes):
                 raise ParameterError(f"--lumen-axes: the semi-axes must be > 0, got {text!r}")
+        if args.growth_steps is not None and (args.all or args.fig519 or args.transition):
+            flag = "--all" if args.all else "--fig519" if args.fig519 else "--transition"
+            raise ParameterError(f"--growth-steps runs one geometry; it cannot be combined with {flag}")
         if args.all:
             plist = [params(case=c, L=L, thickness=t, axes_of="apical") for c in (1, 2, 3, 4)
                      for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
@@ -288,6 +291,14 @@ def _cmd_lung(args) -> int:
         out = prepare_output_dir(args.out, "--out")
     except (JaxmorphError, OSError) as exc:
         return refuse(args, exc)
+    if args.growth_steps is not None:
+        from jaxmorph.scenarios.lung import growth_steps as gs
+
+        _begin(args, f"[lung] {args.growth_steps} growth step(s), transport re-solved on the grown shape, resolution "
+                     f"{args.resolution}, β = {args.beta:g}, profile {args.profile}; writing to {out}")
+        rec = gs.run_growth(plist[0], args.growth_steps, out, resume=args.resume, plot=not args.no_plot)
+        _report(gs.format_steps(rec), out)
+        return 0 if rec["status"] == "ok" else 1
     _begin(args, f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile "
                  f"{args.profile}; writing to {out}")
     records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
@@ -325,6 +336,9 @@ def _add_lung_parser(sub) -> None:
     lp.add_argument("--profile", default="uniform", choices=["uniform", "basal", "apical"],
                     help="through-thickness weight of the growth (default uniform)")
     lp.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio of the epithelium, -1 < ν < 0.5 (default 0.45)")
+    lp.add_argument("--growth-steps", type=integer(minimum=1), default=None, metavar="N",
+                    help="iterated growth (beyond the thesis): the growth in N steps, the transport solved again "
+                         "on the grown shape before each; per-step summary and tip-profile figure")
     lp.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
     lp.add_argument("--out", default="out/lung", help="output folder (default out/lung)")
     lp.add_argument("--resume", action="store_true", help="skip runs already finished in --out")
