@@ -19,9 +19,11 @@ steps; before each, the morphogen transport is solved again on the shape the bud
    one-step law split into N equal geometric parts, λ_i = (1 + β w(ζ) q_i / q_ref)^(1/N). With the
    transport frozen (q_i = q_0) the N steps multiply to the one-step stretch exactly, and reach
    the one-step equilibrium (tests/test_lung_growth.py);
-4. **equilibrium** of the shell with Λ, warm-started from the previous step, by the implicitly
-   differentiable :func:`~jaxmorph.solve.implicit.equilibrium`: θ = (D, k, β) -> final shape is
-   differentiable through the whole chain (``jax.grad`` of :func:`grow`'s last state).
+4. **equilibrium** of the shell with Λ, warm-started from the previous step, by
+   :func:`~jaxmorph.solve.implicit.equilibrium_with_status` (the implicit-function derivative of
+   ``equilibrium``; a solve that does not converge raises, naming the step): θ = (D, k, β) ->
+   final shape is differentiable through the whole chain (``jax.grad`` of :func:`grow`'s last
+   state; tests/test_lung_growth.py checks it against finite differences).
 
 After each step (outside the differentiable chain, in :func:`run_growth`): the flux pattern of that
 step's flux (:func:`~jaxmorph.scenarios.lung.pattern.classify_flux`), the deformed shell's
@@ -123,6 +125,8 @@ class MovedTransport(eqx.Module):
         return jnp.min(self.jacobians(x) / self.det_ref)
 
     def at(self, x: Float[Array, "N 3"]) -> tuple[DiffusionOperator, FluxProjection]:
+        """The operator with the element stiffness ∫ ∇N_a·∇N_b dV on x and the projection with the
+        P1 mass of the epithelial facets on x (a dense nc × nc inverse: nc corner nodes)."""
         J = jnp.einsum("ead,qak->eqdk", x[self.cells], self.dN)
         G = jnp.einsum("qak,eqkd->eqad", self.dN, inv3(J))
         Ke = jnp.einsum("eq,eqad,eqbd->eab", det3(J) * self.w, G, G)
