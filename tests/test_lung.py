@@ -211,3 +211,95 @@ def test_run_many_resumes_runs_and_transitions(tmp_path):
     assert tr2 == json.loads(json.dumps(tr)) and [r["name"] for r in recs2] == [r["name"] for r in recs]
     rows = (tmp_path / "summary.csv").read_text().splitlines()
     assert rows[0].startswith("name,case,L_um") and len(rows) == 3
+
+
+# -- tip shape (jaxmorph.scenarios.lung.shape) ---------------------------------------------------
+from jaxmorph.scenarios.lung import shape as ls  # noqa: E402
+
+
+def _circumcircle_curvature(a, b, c):
+    """Curvature of the circle through three points, from its centre (a linear solve), signed
+    > 0 when the middle point lies on the far side of the chord from the centre (a dome)."""
+    A = 2 * np.array([b - a, c - a])
+    centre = np.linalg.solve(A, [b @ b - a @ a, c @ c - a @ a])
+    r = np.linalg.norm(b - centre)
+    mid = 0.5 * (a + c)
+    return (1 if (b - mid) @ (mid - centre) > 0 else -1) / r
+
+
+def test_tip_curvature_and_flattening_are_exact_on_a_circle_with_uneven_spacing():
+    R = 7.3
+    t = np.concatenate([-np.geomspace(1.2, 0.05, 9), [0.0], np.linspace(0.11, 1.3, 7)])  # the tip at t = 0
+    p = np.stack([R * np.sin(t), 2.0 + R * np.cos(t)], axis=1)
+    for stride in (1, 2):
+        assert np.allclose(ls.menger_curvature(p, stride), 1 / R, rtol=1e-12, atol=0)
+    tip = 9
+    F, k_tip, j = ls.flattening(p, np.ones(len(p), bool), tip)
+    assert F == pytest.approx(1.0, abs=1e-12) and k_tip == pytest.approx(1 / R, rel=1e-12) and j == tip
+    assert ls.lobes(p, tip) == (0.0, 0.0)
+    # traversed the other way round the circle is concave: κ = −1/R
+    assert np.allclose(ls.menger_curvature(p[::-1], 2), -1 / R, rtol=1e-12)
+
+
+def test_flattening_of_an_elliptical_cap_converges_to_the_parallel_curve_values():
+    d = 15.0  # the basal surface: parallel curve at distance d of the ellipse (lateral semi-axis A, height C)
+
+    def cap(A, C, n):
+        t = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 2 * n + 1)
+        e = np.stack([A * np.sin(t), C * np.cos(t)], axis=1)
+        nrm = np.stack([np.sin(t) / A, np.cos(t) / C], axis=1)
+        return e + d * nrm / np.linalg.norm(nrm, axis=1, keepdims=True), n
+
+    # short lateral axis (the yz plane of cases 3-4): the tip is the most curved point, F = 1 exactly
+    p, tip = cap(10.0, math.sqrt(200.0), 20)
+    assert ls.flattening(p, np.ones(len(p), bool), tip)[0] == 1.0
+    # long lateral axis (xz): the tip curvature converges like h² to κ/(1 + dκ), κ = C/A², and F to
+    # its ratio with the equator's a/c² / (1 + d a/c²)
+    A, C = 20.0, math.sqrt(200.0)
+    k_tip = (C / A ** 2) / (1 + d * C / A ** 2)
+    F_exact = k_tip / ((A / C ** 2) / (1 + d * A / C ** 2))
+    assert F_exact == pytest.approx(0.57758, abs=1e-5)
+    err_k, err_F = [], []
+    for n in (16, 32, 64):
+        p, tip = cap(A, C, n)
+        F, k, _ = ls.flattening(p, np.ones(len(p), bool), tip)
+        err_k.append(abs(k - k_tip))
+        err_F.append(abs(F - F_exact))
+    assert err_k[0] / err_k[1] == pytest.approx(4.0, rel=0.05) and err_k[1] / err_k[2] == pytest.approx(4.0, rel=0.05)
+    assert err_F[2] < 0.6 * err_F[1] < 0.36 * err_F[0] and err_F[2] < 5e-3
+
+
+def test_two_lobes_give_the_dip_depth_and_a_negative_flattening():
+    H, k, d = 3.0, 0.02, 4.0  # z = H − k (x² − d²)²: lobes at x = ±d, z = H; the tip at z = H − k d⁴
+    x = np.linspace(-2 * d, 2 * d, 17)  # nodes on ±d
+    p = np.stack([x, H - k * (x ** 2 - d ** 2) ** 2], axis=1)
+    tip = 8
+    depth, offset = ls.lobes(p, tip)
+    assert depth == pytest.approx(k * d ** 4, rel=1e-12) and offset == pytest.approx(d, rel=1e-12)
+    F, k_tip, j = ls.flattening(p, np.ones(len(p), bool), tip)
+    assert k_tip == pytest.approx(_circumcircle_curvature(p[6], p[8], p[10]), rel=1e-12) and k_tip < 0
+    assert F < 0 and abs(x[j]) > 0  # the most curved points are off the tip (on the lobes)
+    with pytest.raises(ParameterError, match="cap points on either side"):
+        ls.flattening(p, np.arange(17) > 7, tip)
+
+
+def test_tip_profile_nodes_and_the_undeformed_sphere_cap(tiny_model):
+    m = tiny_model
+    P = np.asarray(m.shell_mesh.params)
+    X = np.asarray(m.base_problem.reference_surface(1.0))
+    for plane in ls.PLANES:
+        idx, sign, cap = ls.profile_nodes(P, m.pole, plane, m.geometry.tube_length)
+        prof = ls.profile_points(X, idx, sign, plane)
+        assert np.all(np.diff(prof[cap, 0]) > 0)  # ordered over the cap, −lateral to +lateral
+        assert np.all(np.diff(prof[~cap, 1][: (~cap).sum() // 2]) > 0)  # up the tube, then down
+        assert idx[len(idx) // 2] == m.pole and cap.sum() == 2 * 2 * 6 + 1  # n_cap = 6 P2 cells a side
+    with pytest.raises(ParameterError, match="unknown plane"):
+        ls.profile_nodes(P, m.pole, "xy", 0.0)
+    s = ls.tip_shape(m, jnp.zeros(m.base_problem.n_free))
+    R = m.geometry.lumen_axes[0] + m.geometry.thickness  # the basal surface: a sphere of radius r + Φ
+    for plane in ls.PLANES:
+        assert s[f"flattening_{plane}"] == pytest.approx(1.0, abs=1e-12) and s[f"flattening_{plane}_ref"] == s[f"flattening_{plane}"]
+        assert s[f"tip_curvature_{plane}"] == pytest.approx(1 / R, rel=1e-12)
+        assert s[f"lobe_depth_{plane}_um"] == 0.0 and s[f"shoulder_deg_{plane}"] == pytest.approx(0.0, abs=1e-9)
+    assert all(isinstance(v, float) for v in s.values())
+
