@@ -269,7 +269,8 @@ def _cmd_lung(args) -> int:
         if args.lumen_axes is not None:
             base["lumen_elliptical"] = args.lumen_axes
         g = LungGeometry(**{**base, **geo})
-        return LungParams(geometry=g, resolution=args.resolution, beta=args.beta, profile=args.profile, nu=args.nu)
+        return LungParams(geometry=g, resolution=args.resolution, beta=args.beta, profile=args.profile, nu=args.nu,
+                          order=args.order)
 
     try:
         if args.lumen_axes is not None and not isinstance(args.lumen_axes, tuple):
@@ -291,7 +292,7 @@ def _cmd_lung(args) -> int:
     _begin(args, f"[lung] {len(plist)} run(s), resolution {args.resolution}, β = {args.beta:g}, profile "
                  f"{args.profile}; writing to {out}")
     records, tr = lr.run_many(plist, out, resume=args.resume, plot=not args.no_plot,
-                              transitions=args.all or args.transition)
+                              transitions=args.all or args.transition, p_check=args.p_check)
     _report(lr.format_table(records, tr), out)
     return 1 if any(r["status"].startswith("failed") for r in records) else 0
 
@@ -325,6 +326,11 @@ def _add_lung_parser(sub) -> None:
     lp.add_argument("--profile", default="uniform", choices=["uniform", "basal", "apical"],
                     help="through-thickness weight of the growth (default uniform)")
     lp.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio of the epithelium, -1 < ν < 0.5 (default 0.45)")
+    lp.add_argument("--order", type=integer(2), default=None,
+                    help="through-thickness order p of the shell (default: from the thickness, the shell's rule)")
+    lp.add_argument("--p-check", action="store_true",
+                    help="solve every run again at p + 1 and report how its tip extension, aspect-ratio change "
+                         "and flattening move")
     lp.add_argument("--resolution", default="coarse", help="coarse|medium|fine")
     lp.add_argument("--out", default="out/lung", help="output folder (default out/lung)")
     lp.add_argument("--resume", action="store_true", help="skip runs already finished in --out")

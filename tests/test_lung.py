@@ -14,12 +14,17 @@ from jaxmorph.errors import ParameterError
 from jaxmorph.mesh import box, check_mesh, to_quadratic
 from jaxmorph.metrics import surfaces_self_intersection
 from jaxmorph.scenarios.lung import run as lr
+from jaxmorph.scenarios.lung import shape as ls
 from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution, epithelium_mesh, match_nodes, roi_mesh
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import classify_flux, flux_on_shell
 from jaxmorph.transport import facet_quadrature, solve_diffusion
 
 TINY = LungResolution(n_theta=6, n_tube=2, n_cap=6, n_rho=3)
+#: the solves below pin p = 2: they test the chain (gradients, symmetry, outputs), which does not
+#: depend on p, and the thickness rule's p = 4-6 doubles their compile and run time; the default
+#: order itself is tested without a solve, and p + 1 by the slow p-check test
+P2 = 2
 
 
 def test_roi_mesh_volume_and_areas_exact_for_the_axisymmetric_case():
@@ -107,7 +112,7 @@ def test_fig519_geometry_self_intersects_and_is_reported(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_model():
-    return LungModel(LungParams(geometry=LungGeometry(case=1, L=20.0), resolution=TINY))
+    return LungModel(LungParams(geometry=LungGeometry(case=1, L=20.0), resolution=TINY, order=P2))
 
 
 def test_jax_flux_matches_the_numpy_transport(tiny_model):
@@ -148,9 +153,14 @@ def test_axisymmetric_case_keeps_its_aspect_ratio_and_thin_shells_change_it_more
         assert float(jnp.min(prob.surface(u, z)[:, 1])) > -1e-12
     assert float(prob.surface(u, 0.0)[tiny_model.pole, 1]) == 0.0
     assert not shell_self_intersection(prob, u, mirror_planes=[(1, 0.0)], warn=False).intersects
+    # axisymmetric: the two profiles agree (to the 6-cell lattice's own asymmetry, 3e-3 here; 2e-4
+    # on the coarse mesh), F < 1 after growth, 1 on the sphere before it
+    s = ls.tip_shape(tiny_model, u)
+    assert s["flattening_xz"] == pytest.approx(s["flattening_yz"], abs=1e-2) and s["flattening_xz"] < 1.0
+    assert s["flattening_xz_ref"] == pytest.approx(1.0, abs=1e-12)
     changes = {}
     for phi in (15.0, 5.0):
-        mdl = LungModel(LungParams(geometry=LungGeometry(case=3, L=20.0, thickness=phi), resolution=TINY))
+        mdl = LungModel(LungParams(geometry=LungGeometry(case=3, L=20.0, thickness=phi), resolution=TINY, order=P2))
         _, r = mdl.solve()
         changes[phi] = float(mdl.aspect_change(jnp.asarray(r.u_free)))
     assert changes[5.0] > changes[15.0] > 0
@@ -190,7 +200,7 @@ def test_inverse_sensitivity_through_the_lung_chain():
     from jaxmorph.inverse.sensitivity import sensitivity_matrix
 
     model = make_model("lung", names=("beta", "D"),
-                       params=LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY))
+                       params=LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY, order=P2))
     s = sensitivity_matrix(model, np.array([0.1, 1.0]), fd_check=0)
     J = np.asarray(s["jacobian"])
     i_tip = s["metrics"].index("tip_extension")
@@ -200,7 +210,7 @@ def test_inverse_sensitivity_through_the_lung_chain():
 
 
 def test_run_many_resumes_runs_and_transitions(tmp_path):
-    plist = [LungParams(geometry=LungGeometry(case=1, L=L), resolution=TINY) for L in (10.0, 30.0)]
+    plist = [LungParams(geometry=LungGeometry(case=1, L=L), resolution=TINY, order=P2) for L in (10.0, 30.0)]
     recs, tr = lr.run_many(plist, tmp_path, plot=False, transitions=True, say=lambda *_: None)
     assert [r["flux_pattern"] for r in recs] == [classify_flux(*flux_on_shell(p.geometry, TINY), p.geometry).pattern
                                                  for p in plist]
@@ -210,12 +220,13 @@ def test_run_many_resumes_runs_and_transitions(tmp_path):
     assert sum("done already" in s for s in said) == 3  # two runs and the transition
     assert tr2 == json.loads(json.dumps(tr)) and [r["name"] for r in recs2] == [r["name"] for r in recs]
     rows = (tmp_path / "summary.csv").read_text().splitlines()
-    assert rows[0].startswith("name,case,L_um") and len(rows) == 3
+    assert rows[0].startswith("name,case,L_um") and len(rows) == 3 and "flattening_xz" in rows[0].split(",")
+    # the ring (L = 10) flattens the tip more than the single spot (L = 30); a sphere before growth
+    assert recs[0]["flux_pattern"] == "ring" and recs[0]["flattening_xz"] < recs[1]["flattening_xz"] <= 1.0
+    assert recs[0]["flattening_xz_ref"] == pytest.approx(1.0, abs=1e-12)
 
 
 # -- tip shape (jaxmorph.scenarios.lung.shape) ---------------------------------------------------
-from jaxmorph.scenarios.lung import shape as ls  # noqa: E402
-
 
 def _circumcircle_curvature(a, b, c):
     """Curvature of the circle through three points, from its centre (a linear solve), signed
@@ -303,3 +314,75 @@ def test_tip_profile_nodes_and_the_undeformed_sphere_cap(tiny_model):
         assert s[f"lobe_depth_{plane}_um"] == 0.0 and s[f"shoulder_deg_{plane}"] == pytest.approx(0.0, abs=1e-9)
     assert all(isinstance(v, float) for v in s.values())
 
+
+def test_p_change_is_relative_for_tip_and_aspect_and_absolute_for_flattening():
+    a = dict(tip_extension_um=5.0, aspect_ratio_change=0.08, flattening_xz=0.5, flattening_yz=0.9)
+    b = dict(tip_extension_um=5.1, aspect_ratio_change=0.078, flattening_xz=0.49, flattening_yz=0.91)
+    c = lr.p_change(a, b)
+    assert c["p_change_tip"] == pytest.approx(0.02) and c["p_change_aspect"] == pytest.approx(-0.025)
+    assert c["p_change_flattening_xz"] == pytest.approx(-0.01) and c["p_change_flattening_yz"] == pytest.approx(0.01)
+    assert lr.p_change(dict(a, aspect_ratio_change=3e-7), b)["p_change_aspect"] is None  # case 1: nothing to converge
+
+
+def test_thesis_verdicts_follow_their_readings():
+    from jaxmorph.scenarios.lung.verdicts import PERCEPTIBLE, verdicts
+
+    def rec(case, L, phi, **kw):
+        small = L == 10.0
+        r = dict(case=case, L_um=L, thickness_um=phi, axes_of="apical",
+                 flux_pattern=("ring" if case == 1 else "split") if small else "single spot",
+                 tip_extension_um=6.0 + 0.03 * L, aspect_ratio_change=0.0 if case == 1 else (0.1 if phi == 5 else 0.05),
+                 flattening_xz=0.9 if small else 0.97, flattening_xz_ref=1.0, flattening_yz=1.0, flattening_yz_ref=1.0,
+                 lobe_depth_xz_um=0.0, lobe_depth_yz_um=0.0)
+        return {**r, **kw}
+
+    def sweep(changes=None):
+        return [rec(c, L, t, **(changes or {}).get((c, L, t), {})) for c in (1, 2, 3, 4) for t in (15.0, 5.0)
+                for L in (10.0, 20.0, 30.0)]
+
+    def agree(records):
+        return {r["key"]: r["agrees"] for r in verdicts(records)}
+
+    base = agree(sweep())
+    assert len(base) == 7 and sum(base.values()) == 6  # all but the tip splitting (no lobes)
+    # each reading, just across its threshold
+    assert not agree(sweep({(1, 10.0, 15.0): dict(flattening_xz=1 - PERCEPTIBLE - 1e-9)}))["5.11"]
+    assert not agree(sweep({(1, 10.0, 15.0): dict(lobe_depth_yz_um=0.01)}))["5.11"]
+    assert not agree(sweep({(4, 30.0, 15.0): dict(flattening_xz=0.995)}))["5.17"]
+    assert not agree(sweep({(3, 20.0, 15.0): dict(tip_extension_um=5.0)}))["5.15"]
+    assert not agree(sweep({(2, 30.0, 5.0): dict(aspect_ratio_change=0.074)}))["5.18"]
+    assert agree(sweep({(2, 30.0, 5.0): dict(aspect_ratio_change=0.076)}))["5.18"]
+    assert not base["GL18-splitting"] and agree(sweep({(4, 10.0, 5.0): dict(lobe_depth_xz_um=0.2)}))["GL18-splitting"]
+    assert not agree(sweep({(3, 10.0, 15.0): dict(flattening_xz=0.98)}))["GL18-flattening"]
+    # rows whose runs are missing are left out (no case 4: no 5.17, 5.18, GL18 flattening)
+    assert [r["key"] for r in verdicts([r for r in sweep() if r["case"] != 4])] == ["5.11", "5.13", "5.15",
+                                                                                     "GL18-splitting"]
+
+
+def test_lung_order_defaults_to_the_shells_thickness_rule():
+    from jaxmorph.shell import default_order
+
+    for case, phi, p in ((1, 15.0, 4), (3, 15.0, 6), (3, 5.0, 4)):  # Φκ = 0.69, 1.19, 0.66 (ORDER_RULE)
+        m = LungModel(LungParams(geometry=LungGeometry(case=case, thickness=phi), resolution=TINY))
+        assert m.order == default_order(m.shell_mesh) == p == m.base_problem.order
+        assert m.sizes()["order"] == p and m.base_problem.dofs_per_node == 3 * (p + 1)
+    assert LungModel(LungParams(resolution=TINY, order=3)).base_problem.order == 3
+    for bad in (1, 0, 2.5):
+        with pytest.raises(ParameterError, match="order"):
+            LungParams(order=bad)
+
+
+@pytest.mark.slow
+def test_p_check_solves_again_at_the_next_order(tmp_path):
+    # ~30 s with an empty cache (two shell compiles)
+    g = LungGeometry(case=4, L=10.0)
+    rec = lr.run_one(LungParams(geometry=g, resolution=TINY, order=P2), None, plot=False, p_check=True)
+    at1 = rec["at_p_plus_1"]
+    assert rec["order"] == 2 and at1["order"] == 3 and at1["shell_dofs"] > rec["shell_dofs"]
+    m3 = LungModel(LungParams(geometry=g, resolution=TINY, order=3))
+    _, r3 = m3.solve()
+    assert at1["tip_extension_um"] == pytest.approx(float(m3.tip_extension(jnp.asarray(r3.u_free))), rel=1e-10)
+    assert rec["p_change_tip"] == pytest.approx(at1["tip_extension_um"] / rec["tip_extension_um"] - 1, rel=1e-12)
+    # p 2 -> 3 on case 4: the tip moves by ~0.2 %, the aspect-ratio change by ~3.5 % (coarse mesh)
+    assert 0 < rec["p_change_tip"] < 0.01 and -0.1 < rec["p_change_aspect"] < -0.005
+    assert lr.run_inputs(LungParams(), True)["p_check"] is True and "p_check" not in lr.run_inputs(LungParams())

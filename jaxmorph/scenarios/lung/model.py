@@ -20,7 +20,8 @@ transport solve, the flux projection and the shell equilibrium):
    the pleural production"; since the flux pattern of this linear problem does not depend on a
    uniform D, neither does the shape;
 4. mechanics: the thick shell (P2 quadratic-director, compressible neo-Hookean, E = 1 kPa,
-   ν = 0.45 assumed) with the half-domain conditions of Fig. 5.9: the cut edges (y = 0) are
+   ν = 0.45 assumed; through-thickness order p from the thickness by the shell's
+   :func:`~jaxmorph.shell.default_order` unless ``order`` is given) with the half-domain conditions of Fig. 5.9: the cut edges (y = 0) are
    symmetry planes (no normal displacement, no rotation), the tubule's base (z = 0) cannot move
    along z, everything else is traction free; the tip (on the symmetry plane) is held in it, and
    its x displacement is fixed (zero by symmetry) to remove the remaining rigid translation.
@@ -41,7 +42,7 @@ from jaxmorph.errors import ParameterError
 from jaxmorph.materials import NeoHookean
 from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh,
                                               match_nodes, roi_mesh)
-from jaxmorph.shell import fix, shell_problem, symmetry_plane
+from jaxmorph.shell import default_order, fix, shell_problem, symmetry_plane
 from jaxmorph.solve import Continuation, NewtonOptions, solve
 from jaxmorph.solve.implicit import equilibrium
 from jaxmorph.transport import diffusion_operator, facet_quadrature, solve_diffusion
@@ -63,7 +64,10 @@ class LungParams:
         D: diffusivity (µm²/s); k: production flux on the pleura (concentration·µm/s).
         beta: growth per unit q/q_ref; q_ref: reference flux (default k, see the module doc).
         profile: through-thickness weight w(ζ), one of :data:`PROFILES`.
-        E, nu: shell material (compressible neo-Hookean); order: p through the thickness.
+        E, nu: shell material (compressible neo-Hookean).
+        order: p, the polynomial order through the thickness (≥ 2); None (default): the shell's
+            :func:`~jaxmorph.shell.default_order` from the largest thickness × curvature of the
+            epithelium mesh (p = 3–6 on the thesis geometries, where Φ/R reaches 0.3–1.2).
         steps: growth continuation steps.
     """
 
@@ -76,7 +80,7 @@ class LungParams:
     profile: str = "uniform"
     E: float = 1000.0
     nu: float = 0.45
-    order: int = 2
+    order: int | None = None
     steps: int = 2
 
     def __post_init__(self):
@@ -92,6 +96,9 @@ class LungParams:
             raise ParameterError(f"lung: Poisson ratio must lie in (-1, 0.5), got {self.nu!r}")
         if self.profile not in PROFILES:
             raise ParameterError(f"lung: unknown growth profile {self.profile!r}; known: {', '.join(PROFILES)}")
+        if self.order is not None and not (isinstance(self.order, int) and self.order >= 2):
+            raise ParameterError(f"lung: order (p through the thickness) must be an integer >= 2 (p = 1 locks), "
+                                 f"got {self.order!r}")
         if isinstance(self.resolution, str) and self.resolution not in RESOLUTIONS:
             raise ParameterError(f"lung: unknown resolution {self.resolution!r}; known: {', '.join(RESOLUTIONS)}")
 
@@ -177,7 +184,8 @@ class LungModel:
         # the pole lies on the symmetry plane (whatever θ its parameters carry): constrain it too
         bcs = [symmetry_plane("symmetry0", 1), symmetry_plane("symmetry1", 1), symmetry_plane("pole", 1),
                symmetry_plane("base", 2), fix("pole", orders=0, components=0)]
-        self.base_problem = shell_problem(self.shell_mesh, mat, bcs, order=params.order)
+        self.order = default_order(self.shell_mesh) if params.order is None else int(params.order)
+        self.base_problem = shell_problem(self.shell_mesh, mat, bcs, order=self.order)
         zeta = np.asarray(self.base_problem.zeta)
         w = {"uniform": np.ones_like(zeta), "basal": 0.5 * (1 + zeta), "apical": 0.5 * (1 - zeta)}[params.profile]
         self.weight = jnp.asarray(w)
@@ -186,7 +194,7 @@ class LungModel:
     def sizes(self) -> dict:
         return {"transport_nodes": self.roi.n_points, "transport_cells": self.roi.n_cells,
                 "transport_cell_type": self.roi.cell_type, "shell_nodes": self.shell_mesh.n_points,
-                "shell_cells": self.shell_mesh.n_cells, "shell_dofs": self.base_problem.n_free}
+                "shell_cells": self.shell_mesh.n_cells, "shell_dofs": self.base_problem.n_free, "order": self.order}
 
     def theta(self, **kw) -> dict:
         """Default differentiable parameters {D, k, beta} (overridden by ``kw``)."""

@@ -1,7 +1,9 @@
 """``jaxmorph lung``: run the lung-bud experiments, write fields, figures and the summary table.
 
 One run = (case, L, Φ): transport on the ROI, flux pattern, flux-driven growth of the epithelial
-shell, equilibrium, measures (tip extension, top-view aspect-ratio change, self-intersection).
+shell, equilibrium, measures (tip extension, top-view aspect-ratio change, the tip's flattening
+index and lobe depth from :mod:`~jaxmorph.scenarios.lung.shape`, self-intersection); with
+``p_check``, the same measures again at the next through-thickness order p + 1.
 Each run writes ``<out>/<name>/result.json`` last (atomically); ``--resume`` skips runs whose
 result exists with the same inputs. The summary (``summary.json``/``summary.csv``) is rewritten
 atomically after every run, so a killed sweep loses at most the run in progress.
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 import warnings
 from pathlib import Path
 from typing import Sequence
@@ -22,6 +25,8 @@ from jaxmorph.io.records import NUMBER
 from jaxmorph.scenarios.lung.geometry import LungGeometry
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import RING_TOL, SINGLE_TOL, classify_flux, flux_on_shell, transition_L
+from jaxmorph.scenarios.lung.shape import tip_shape
+from jaxmorph.scenarios.lung.verdicts import format_verdicts, verdicts
 from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer
 
 __all__ = ["run_name", "run_one", "run_many", "format_table", "SUMMARY_COLUMNS", "FIG519"]
@@ -32,7 +37,9 @@ FIG519 = dict(case=3, thickness=15.0, lumen_elliptical=(20.0, 10.0), axes_of="mi
 
 SUMMARY_COLUMNS = ["name", "case", "L_um", "thickness_um", "axes_of", "flux_pattern", "flux_dip", "azimuthal_contrast",
                    "split_axis", "spot_angle_deg", "q_tip", "q_max", "tip_extension_um", "aspect_ratio_change",
-                   "self_intersection", "self_intersection_kinds", "max_stretch", "newton_iterations",
+                   "flattening_xz", "flattening_xz_ref", "flattening_yz", "flattening_yz_ref", "shoulder_deg_xz",
+                   "shoulder_deg_yz", "lobe_depth_xz_um", "lobe_depth_yz_um", "order", "p_change_tip",
+                   "p_change_aspect", "p_change_flattening_xz", "p_change_flattening_yz", "self_intersection", "self_intersection_kinds", "max_stretch", "newton_iterations",
                    "seconds_transport", "seconds_mechanics", "seconds", "transport_nodes", "shell_dofs", "status"]
 
 
@@ -118,15 +125,40 @@ def check_growth(params: LungParams, q, name: str = "") -> None:
                              f"β must lie in ({lo:.3g}, {hi:.3g})")
 
 
-def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> dict:
-    """One (case, L, Φ) run; returns its record (see :data:`SUMMARY_COLUMNS`)."""
+def headline(model: LungModel, u) -> dict:
+    """The measures a run reports of its equilibrium ``u`` (free DOFs): tip extension (µm),
+    aspect-ratio change and :func:`~jaxmorph.scenarios.lung.shape.tip_shape`."""
+    return dict(tip_extension_um=float(model.tip_extension(u)), aspect_ratio_change=float(model.aspect_change(u)),
+                **tip_shape(model, u))
+
+
+#: below this |aspect-ratio change| (a fraction) its relative change from p to p + 1 is not
+#: reported: the axisymmetric case 1 has none to converge (round-off ~1e-7)
+ASPECT_FLOOR = 1e-4
+
+
+def p_change(at_p: dict, at_p1: dict) -> dict:
+    """How the headline numbers move from p to p + 1: relative for the tip extension and the
+    aspect-ratio change (None where |ΔAR| < :data:`ASPECT_FLOOR`), absolute for the flattening
+    indices (dimensionless already)."""
+    ar = at_p["aspect_ratio_change"]
+    return dict(p_change_tip=(at_p1["tip_extension_um"] - at_p["tip_extension_um"]) / abs(at_p["tip_extension_um"]),
+                p_change_aspect=None if abs(ar) < ASPECT_FLOOR else (at_p1["aspect_ratio_change"] - ar) / abs(ar),
+                p_change_flattening_xz=at_p1["flattening_xz"] - at_p["flattening_xz"],
+                p_change_flattening_yz=at_p1["flattening_yz"] - at_p["flattening_yz"])
+
+
+def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print, p_check: bool = False) -> dict:
+    """One (case, L, Φ) run; returns its record (see :data:`SUMMARY_COLUMNS`). With ``p_check``
+    the shell is solved again at order p + 1 and the record holds the headline numbers there
+    (``at_p_plus_1``) and their change (:func:`p_change`)."""
     from jaxmorph.io import atomic_write_json
     from jaxmorph.metrics import SelfIntersectionWarning, shell_self_intersection, surfaces_self_intersection
 
     g = params.geometry
     name = run_name(g)
     rec = {"name": name, "case": g.case, "L_um": g.L, "thickness_um": g.thickness, "axes_of": g.axes_of,
-           "inputs": params.to_dict(), "status": "ok"}
+           "inputs": run_inputs(params, p_check), "status": "ok"}
     tic = time.perf_counter()
     if out_dir is not None:
         from jaxmorph.io import prepare_output_dir
@@ -191,12 +223,15 @@ def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> d
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SelfIntersectionWarning)
         rep = shell_self_intersection(prob, uj, mirror_planes=[(1, 0.0)], warn=False)
-    rec.update(tip_extension_um=float(model.tip_extension(uj)), aspect_ratio_change=float(model.aspect_change(uj)),
-               self_intersection=bool(rep.intersects), self_intersection_kinds=rep.n_pairs,
+    rec.update(headline(model, uj), self_intersection=bool(rep.intersects), self_intersection_kinds=rep.n_pairs,
                intersection_state="deformed", min_thickness_ratio=rep.min_thickness_ratio,
                max_stretch=float(lam.max()), min_stretch=float(lam.min()),
                newton_iterations=int(sum(s.iterations for s in res.steps)), energy=float(res.energy),
                seconds_mechanics=time.perf_counter() - t0)
+    if p_check:
+        status = _p_check(params, model, rec)
+        if status is not None:
+            rec["status"] = status
     if rep.intersects:
         msg = f"{name}: the deformed shell self-intersects ({rep})"
         warnings.warn(msg, SelfIntersectionWarning, stacklevel=2)
@@ -218,6 +253,29 @@ def run_one(params: LungParams, out_dir=None, plot: bool = True, say=print) -> d
     return rec
 
 
+def run_inputs(params: LungParams, p_check: bool = False) -> dict:
+    """The inputs that decide whether ``--resume`` may reuse a run (the p-check adds a solve)."""
+    return dict(params.to_dict(), p_check=True) if p_check else params.to_dict()
+
+
+def _p_check(params: LungParams, model: LungModel, rec: dict) -> str | None:
+    """Solve again at p + 1 and add ``at_p_plus_1`` and the :func:`p_change` entries to ``rec``;
+    returns a failure status if that solve does not converge (the p result is kept)."""
+    import jax.numpy as jnp
+
+    t0 = time.perf_counter()
+    try:
+        m1 = LungModel(replace(params, order=model.order + 1))
+        _, res1 = m1.solve()
+    except ConvergenceError as exc:
+        return f"failed: p-check at order {model.order + 1}: {exc}"
+    at1 = headline(m1, jnp.asarray(res1.u_free))
+    rec["at_p_plus_1"] = dict(at1, order=m1.order, shell_dofs=m1.base_problem.n_free,
+                              seconds=time.perf_counter() - t0)
+    rec.update(p_change(rec, at1))
+    return None
+
+
 def _cell(v):
     if isinstance(v, float):
         return f"{v:.6g}"
@@ -235,6 +293,13 @@ def _opt(key: str, fmt):
     return lambda r: "-" if r.get(key) is None else fmt(r[key])
 
 
+def _pair(r: dict, key: str) -> str:
+    """"F/F_ref" of a flattening index, "-" where the mechanics did not run."""
+    if r.get(key) is None:
+        return "-"
+    return f"{r[key]:.3f}/{r[key + '_ref']:.3f}"
+
+
 TABLE = Table([
     Column("run", 22, lambda r: r["name"], left=True),
     Column("pattern", 12, lambda r: r.get("flux_pattern", "?"), left=True),
@@ -242,6 +307,13 @@ TABLE = Table([
     Column("azim%", 6, lambda r: f"{100 * r.get('azimuthal_contrast', float('nan')):.1f}"),
     Column("tip µm", 7, _opt("tip_extension_um", lambda v: f"{v:+.2f}")),
     Column("ΔAR%", 6, _opt("aspect_ratio_change", lambda v: f"{100 * v:+.2f}")),
+    Column("F xz/ref", 11, lambda r: _pair(r, "flattening_xz")),
+    Column("F yz/ref", 11, lambda r: _pair(r, "flattening_yz")),
+    Column("lobe µm", 7, lambda r: "-" if r.get("lobe_depth_xz_um") is None
+           else f"{max(r['lobe_depth_xz_um'], r['lobe_depth_yz_um']):.2f}"),
+    Column("p", 2, _opt("order", str)),
+    Column("p+1: tip%", 9, _opt("p_change_tip", lambda v: f"{100 * v:+.3f}")),
+    Column("ΔAR%", 6, _opt("p_change_aspect", lambda v: f"{100 * v:+.2f}")),
     Column("self-int", 8, lambda r: "YES" if r.get("self_intersection") else "no"),
     Column("it", 3, _opt("newton_iterations", str)),
     Column("s", 6, lambda r: f"{r.get('seconds', float('nan')):.1f}"),
@@ -250,7 +322,8 @@ TABLE = Table([
 
 def format_table(records: list[dict], transitions: dict | None = None) -> str:
     """The fixed-width table the command prints: a row per run (and its status where it is not
-    "ok"), then the L at which each case's flux pattern changes."""
+    "ok"), then the L at which each case's flux pattern changes, then the thesis's verdicts the
+    runs cover (:mod:`~jaxmorph.scenarios.lung.verdicts`)."""
     lines = TABLE.header()
     for r in records:
         lines.append(TABLE.row(r))
@@ -262,6 +335,9 @@ def format_table(records: list[dict], transitions: dict | None = None) -> str:
         for key, tr in transitions.items():
             Ls = "no change in range" if tr["L_star"] is None else f"L* = {tr['L_star']:.2f} µm"
             lines.append(f"  {key}: {Ls}; below: {tr['below']}, above: {tr['above']}")
+    rows = verdicts(records)
+    if rows:
+        lines += ["", "thesis verdicts (F = flattening index of the tip, F_ref undeformed):", format_verdicts(rows)]
     return "\n".join(lines)
 
 
@@ -269,26 +345,30 @@ def write_summary(out_dir: Path, records: list[dict], transitions: dict | None =
     from jaxmorph.io import atomic_write_json, atomic_write_text
 
     atomic_write_json(Path(out_dir) / "summary.json",
-                      dict(single_tol=SINGLE_TOL, ring_tol=RING_TOL, records=records, transitions=transitions or {}))
+                      dict(single_tol=SINGLE_TOL, ring_tol=RING_TOL, records=records, transitions=transitions or {},
+                           verdicts=verdicts(records)))
     atomic_write_text(Path(out_dir) / "summary.csv", summary_csv(records))
 
 
 def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, plot: bool = True, say=print,
-             transitions: bool = False) -> tuple[list[dict], dict]:
+             transitions: bool = False, p_check: bool = False) -> tuple[list[dict], dict]:
     """Run several (case, L, Φ) combinations; summary after each. With ``transitions``, also the
-    pleural distance L* at which each case's flux pattern changes (transport only, bisection)."""
+    pleural distance L* at which each case's flux pattern changes (transport only, bisection);
+    with ``p_check``, every run also at order p + 1 (:func:`run_one`)."""
     from jaxmorph.io import prepare_output_dir
 
     out_dir = prepare_output_dir(out_dir)  # before any transport or shell is built
     say = sayer(say)
     study = Study("lung", out_dir, resume, RESUME_KEYS, say=say, ok_of=ran)
-    tasks = [Task(run_name(p.geometry), p.to_dict(), p) for p in param_list]
+    tasks = [Task(run_name(p.geometry), run_inputs(p, p_check), p) for p in param_list]
 
     def run_task(task: Task) -> dict:
-        rec = run_one(task.item, out_dir, plot=plot, say=say)
+        rec = run_one(task.item, out_dir, plot=plot, say=say, p_check=p_check)
         tip = rec.get("tip_extension_um")
+        F = rec.get("flattening_xz")
         say(f"[lung]   {rec['flux_pattern']}, tip {'-' if tip is None else f'{tip:+.2f} µm'}, "
-            f"self-intersection {'YES' if rec.get('self_intersection') else 'no'}, {rec['seconds']:.1f} s"
+            + ("" if F is None else f"F xz {F:.3f} (ref {rec['flattening_xz_ref']:.3f}), p = {rec['order']}, ")
+            + f"self-intersection {'YES' if rec.get('self_intersection') else 'no'}, {rec['seconds']:.1f} s"
             + ("" if rec["status"] == "ok" else f" ({rec['status'][:80]})"))
         return rec
 
