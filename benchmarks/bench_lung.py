@@ -3,16 +3,22 @@
     python benchmarks/bench_lung.py                          # -> benchmarks/results/lung.json
     python benchmarks/bench_lung.py --part convergence
     python benchmarks/bench_lung.py --work out/lung --resume # reuse runs `jaxmorph lung --all --out out/lung` finished
+    python benchmarks/bench_lung.py --p-check --work out/lung --resume   # ... of `jaxmorph lung --all --p-check`
+    python benchmarks/bench_lung.py --part order             # p/mesh convergence only
 
 Parts (each written into the JSON atomically when it finishes; ``--resume`` keeps parts already there):
 
 * ``cases``: cases 1–4 × L = 10, 20, 30 µm × Φ = 15, 5 µm and the Fig. 5.19 geometry at
   ``--resolution`` (default coarse), exactly as ``jaxmorph lung --all`` (same code path: its
   ``run_many``), with the L at which each flux pattern changes. Timings are per run, from the run
-  records (transport, mechanics, total).
+  records (transport, mechanics, total). With ``--p-check`` every run is solved again at p + 1
+  (``jaxmorph lung --all --p-check``) and the rows hold the change of the headline numbers.
 * ``convergence``: the flux measures (dip and azimuthal contrast at L = 10 µm, the transition L*)
   and the tip extension / aspect-ratio change at L = 20 µm (Φ = 15 and 5 µm) on coarse, medium
   and fine meshes, for case 1 and case 4.
+* ``order``: the tip extension, aspect-ratio change and flattening indices of case 1 (L = 20 µm)
+  and case 4 (L = 10 µm), Φ = 15 µm, at through-thickness orders p = 2..5 on the three meshes,
+  beside the order the shell's rule picks (``default_order``).
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ sys.path.insert(0, str(HERE))
 from common import rss_mib  # noqa: E402
 
 
-def cases(resolution: str, work: Path, resume: bool) -> dict:
+def cases(resolution: str, work: Path, resume: bool, p_check: bool = False) -> dict:
     from jaxmorph.scenarios.lung import run as lr
     from jaxmorph.scenarios.lung.geometry import LungGeometry
     from jaxmorph.scenarios.lung.model import LungParams
@@ -41,11 +47,14 @@ def cases(resolution: str, work: Path, resume: bool) -> dict:
 
     plist = [params(case=c, L=L, thickness=t) for c in (1, 2, 3, 4) for t in (15.0, 5.0) for L in (10.0, 20.0, 30.0)]
     plist.append(params(L=20.0, **lr.FIG519))
-    records, tr = lr.run_many(plist, work, resume=resume, plot=False, transitions=True)
+    records, tr = lr.run_many(plist, work, resume=resume, plot=False, transitions=True, p_check=p_check)
     keep = [k for k in lr.SUMMARY_COLUMNS] + ["q_mean", "apical_fold_ratio", "min_thickness_ratio", "shell_nodes",
-                                               "transport_cells"]
+                                               "transport_cells", "at_p_plus_1"]
     rows = [{k: r.get(k) for k in keep} for r in records]
-    return dict(resolution=resolution, rows=rows, transitions=tr, peak_rss_mib=rss_mib())
+    from jaxmorph.scenarios.lung.verdicts import verdicts
+
+    return dict(resolution=resolution, rows=rows, transitions=tr, p_check=p_check, verdicts=verdicts(records),
+                peak_rss_mib=rss_mib())
 
 
 def convergence(levels=("coarse", "medium", "fine"), case_list=(1, 4)) -> dict:
@@ -81,9 +90,33 @@ def convergence(levels=("coarse", "medium", "fine"), case_list=(1, 4)) -> dict:
     return dict(rows=rows)
 
 
+def order(levels=("coarse", "medium", "fine"), orders=(2, 3, 4, 5), runs=((1, 20.0), (4, 10.0))) -> dict:
+    from jaxmorph.scenarios.lung import run as lr
+    from jaxmorph.scenarios.lung.geometry import LungGeometry, epithelium_mesh
+    from jaxmorph.scenarios.lung.model import LungParams
+    from jaxmorph.shell import default_order
+
+    rows = []
+    for case, L in runs:
+        g = LungGeometry(case=case, L=L)
+        for lev in levels:
+            rule = default_order(epithelium_mesh(g, lev))
+            for p in orders:
+                rec = lr.run_one(LungParams(geometry=g, resolution=lev, order=p), None, plot=False, say=lambda *_: None)
+                rows.append(dict(case=case, L=L, level=lev, order=p, rule_order=rule, shell_dofs=rec.get("shell_dofs"),
+                                 **{k: rec.get(k) for k in ("tip_extension_um", "aspect_ratio_change", "flattening_xz",
+                                                            "flattening_xz_ref", "flattening_yz", "newton_iterations",
+                                                            "seconds_mechanics", "status")}))
+                print(f"[bench] case {case} L {L:g} {lev} p {p}: tip {rec.get('tip_extension_um')}, "
+                      f"AR {rec.get('aspect_ratio_change')}, F {rec.get('flattening_xz')}, "
+                      f"{rec.get('seconds_mechanics', float('nan')):.1f} s", flush=True)
+    return dict(rows=rows, peak_rss_mib=rss_mib())
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", action="append", choices=["cases", "convergence"])
+    ap.add_argument("--part", action="append", choices=["cases", "convergence", "order"])
+    ap.add_argument("--p-check", action="store_true", help="cases: every run also at p + 1")
     ap.add_argument("--resolution", default="coarse")
     ap.add_argument("--work", default=None, help="run folder for the cases (default: a temporary one)")
     ap.add_argument("--resume", action="store_true")
@@ -97,7 +130,8 @@ def main(argv=None) -> int:
 
     compilation_cache.enable()
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="jaxmorph_lung_"))
-    fns = {"cases": lambda: cases(args.resolution, work, args.resume), "convergence": convergence}
+    fns = {"cases": lambda: cases(args.resolution, work, args.resume, args.p_check), "convergence": convergence,
+           "order": order}
     run_parts(Path(args.out), {k: fns[k] for k in (args.part or list(fns))}, args.resume, always=("cases",))
     return 0
 

@@ -171,15 +171,36 @@ def main():
         def pct(v):
             return None if v is None else f"{100 * v:+.2f}"
 
+        def flat(r, plane):
+            v = r.get(f"flattening_{plane}")
+            return None if v is None else f"{v:.3f} ({r[f'flattening_{plane}_ref']:.3f})"
+
+        def dp(v, nd=3):
+            return None if v is None else f"{100 * v:+.{nd}f}"
+
         rows = [[r["name"], r.get("flux_pattern"), r.get("split_axis") or "–", f"{100 * r['flux_dip']:.1f}",
                  f"{100 * r['azimuthal_contrast']:.1f}", r.get("tip_extension_um"), pct(r.get("aspect_ratio_change")),
+                 flat(r, "xz"), flat(r, "yz"),
+                 None if r.get("lobe_depth_xz_um") is None else f"{max(r['lobe_depth_xz_um'], r['lobe_depth_yz_um']):.2f}",
+                 r.get("order"), dp(r.get("p_change_tip")), dp(r.get("p_change_aspect")),
+                 None if r.get("p_change_flattening_xz") is None else f"{r['p_change_flattening_xz']:+.5f}",
                  "YES" if r.get("self_intersection") else "no", r.get("newton_iterations"), r.get("transport_nodes"),
-                 r.get("shell_dofs"), r.get("seconds_transport"), r.get("seconds_mechanics"), r.get("seconds")]
+                 r.get("shell_dofs"), r.get("seconds_transport"), r.get("seconds_mechanics"),
+                 (r.get("at_p_plus_1") or {}).get("seconds"), r.get("seconds")]
                 for r in c["rows"]]
-        parts.append(f"### Lung bud: every case ({c['resolution']} meshes; `jaxmorph lung --all`)\n\n" + table(
+        parts.append(f"### Lung bud: every case ({c['resolution']} meshes; `jaxmorph lung --all"
+                     f"{' --p-check' if c.get('p_check') else ''}`)\n\n" + table(
             ["run", "flux pattern", "split along", "dip %", "azimuthal contrast %", "tip extension µm",
-             "aspect-ratio change %", "self-intersection", "Newton its", "transport nodes (tet10)", "shell DOFs",
-             "transport s", "mechanics s", "total s"], rows) + "\n\n" + env_line(d))
+             "aspect-ratio change %", "F xz (undeformed)", "F yz (undeformed)", "lobe depth µm", "p",
+             "p→p+1 tip %", "p→p+1 ΔAR %", "p→p+1 F xz", "self-intersection", "Newton its",
+             "transport nodes (tet10)", "shell DOFs", "transport s", "mechanics s", "p+1 s", "total s"], rows)
+            + "\n\n" + env_line(d))
+        if c.get("verdicts"):
+            rows = [[v["figure"], v["case"], v["thesis"], v["jaxmorph"], "yes" if v["agrees"] else "NO"]
+                    for v in c["verdicts"]]
+            parts.append("### Lung bud: the thesis's verdicts (from the rows above; "
+                         "`jaxmorph/scenarios/lung/verdicts.py`)\n\n"
+                         + table(["figure", "case", "the thesis", "jaxmorph", "agrees"], rows))
         rows = [[k, t.get("L_star"), t.get("below"), t.get("above")] for k, t in c["transitions"].items()]
         parts.append("### Lung bud: the pleural distance L* where the single hot spot splits\n\n" + table(
             ["case, Φ", "L* µm (dip > 1 % below)", "pattern below L*", "above"], rows))
@@ -190,10 +211,23 @@ def main():
                  None if r.get("aspect_change_L20_phi5") is None else f"{100 * r['aspect_change_L20_phi5']:+.3f}",
                  "YES" if r.get("self_intersection_L20") else "no", r["newton_iterations"], r["seconds_transport"], r["seconds_run_L20"], r["peak_rss_mib"]]
                 for r in d["convergence"]["rows"]]
-        parts.append("### Lung bud: mesh convergence (Φ = 15 µm unless noted)\n\n" + table(
+        p2 = "" if "order" in d["convergence"]["rows"][0] else "; p = 2, before the thickness rule"
+        parts.append(f"### Lung bud: mesh convergence (Φ = 15 µm unless noted{p2})\n\n" + table(
             ["case", "mesh", "transport nodes", "shell DOFs", "pattern at L = 10", "dip % (L = 10)",
              "azimuthal contrast % (L = 10)", "L* µm", "tip extension µm (L = 20)", "aspect change % (L = 20)",
              "aspect change % (L = 20, Φ = 5)", "self-intersection", "Newton its", "transport s (L = 10)", "run s (L = 20)", "peak MiB"], rows))
+    if d and "order" in d:
+        def num(v, spec):
+            return None if v is None else format(v, spec)
+
+        rows = [[r["case"], r["L"], r["level"], r["order"], r["rule_order"], r["shell_dofs"],
+                 num(r["tip_extension_um"], ".4f"), num(None if r["aspect_ratio_change"] is None
+                                                        else 100 * r["aspect_ratio_change"], "+.3f"),
+                 num(r["flattening_xz"], ".4f"), num(r["flattening_yz"], ".4f"), r["newton_iterations"],
+                 r["seconds_mechanics"]] for r in d["order"]["rows"]]
+        parts.append("### Lung bud: through-thickness order p and mesh (Φ = 15 µm)\n\n" + table(
+            ["case", "L µm", "mesh", "p", "p of the rule", "shell DOFs", "tip extension µm", "aspect change %",
+             "F xz", "F yz", "Newton its", "mechanics s"], rows))
     text = (HERE / "README.md").read_text()
     i, j = text.index(START) + len(START), text.index(END)
     (HERE / "README.md").write_text(text[:i] + "\n\n" + "\n\n".join(parts) + "\n\n" + text[j:])
