@@ -363,7 +363,8 @@ def run_many(param_list: Sequence[LungParams], out_dir, resume: bool = False, pl
     tasks = [Task(run_name(p.geometry), run_inputs(p, p_check), p) for p in param_list]
 
     def run_task(task: Task) -> dict:
-        rec = run_one(task.item, out_dir, plot=plot, say=say, p_check=p_check)
+        # p_check passed only when set: run_one stand-ins (tests, other studies) keep the old signature
+        rec = run_one(task.item, out_dir, plot=plot, say=say, **({"p_check": True} if p_check else {}))
         tip = rec.get("tip_extension_um")
         F = rec.get("flattening_xz")
         say(f"[lung]   {rec['flux_pattern']}, tip {'-' if tip is None else f'{tip:+.2f} µm'}, "
