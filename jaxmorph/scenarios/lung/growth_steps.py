@@ -48,6 +48,7 @@ from jaxmorph.elements.linalg3 import det3, inv3
 from jaxmorph.errors import ConvergenceError, MeshError, ParameterError
 from jaxmorph.scenarios.lung.model import FluxProjection, LungModel, LungParams, epithelial_flux
 from jaxmorph.scenarios.lung.pattern import classify_flux
+from jaxmorph.scenarios.lung.shape import tip_shape
 from jaxmorph.solve import NewtonOptions
 from jaxmorph.solve.continuation import Start
 from jaxmorph.solve.implicit import equilibrium_with_status
@@ -59,8 +60,11 @@ __all__ = ["GrowthState", "MeshMotion", "MovedTransport", "mesh_motion", "moved_
 
 
 def default_measures(model: LungModel, u) -> dict:
-    """Tip extension (µm) and top-view aspect-ratio change of the state ``u``."""
-    return {"tip_extension_um": model.tip_extension(u), "aspect_ratio_change": model.aspect_change(u)}
+    """Tip extension (µm), top-view aspect-ratio change, and the tip's flattening index and lobe
+    depth in each symmetry plane (:func:`~jaxmorph.scenarios.lung.shape.tip_shape`) of the state ``u``."""
+    shape = tip_shape(model, u)
+    return {"tip_extension_um": model.tip_extension(u), "aspect_ratio_change": model.aspect_change(u),
+            **{k: shape[k] for k in ("flattening_xz", "flattening_yz", "lobe_depth_xz_um", "lobe_depth_yz_um")}}
 
 
 # ----------------------------------------------------------------------------------------------
