@@ -276,6 +276,10 @@ TABLE = Table([
     Column("azim%", 6, lambda r: f"{100 * r['azimuthal_contrast']:.1f}" if "azimuthal_contrast" in r else "-"),
     Column("tip µm", 7, lambda r: _num(r, "tip_extension_um", "{:+.2f}")),
     Column("ΔAR%", 6, lambda r: _num(r, "aspect_ratio_change", "{:+.2f}", 100.0)),
+    Column("F xz", 6, lambda r: _num(r, "flattening_xz", "{:.3f}")),
+    Column("F yz", 6, lambda r: _num(r, "flattening_yz", "{:.3f}")),
+    Column("lobe µm", 7, lambda r: "-" if "lobe_depth_xz_um" not in r else
+           f"{max(r['lobe_depth_xz_um'], r.get('lobe_depth_yz_um', 0.0)):.2f}"),
     Column("Λmax", 6, lambda r: f"{r['max_stretch']:.3f}"),
     Column("tet J", 6, lambda r: f"{r['tet_jacobian_ratio']:.2f}"),
     Column("self-int", 8, lambda r: "YES" if r.get("self_intersection") else "no"),
