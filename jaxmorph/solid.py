@@ -176,7 +176,7 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
     cons: Constraints = build_constraints(mesh, bcs)
     if cons.free.size == 0:
         raise ParameterError("every DOF is constrained: nothing to solve")
-    pattern, scatter = reduced_pattern(mesh.cells, mesh.dim, cons.free, cons.n_dofs)
+    pattern, scatter = reduced_pattern(mesh.cells, mesh.dim, cons.free, cons.n_dofs, points=mesh.points)
 
     stretches = _per_point("stretches", jnp.ones(3) if stretches is None else stretches, E, Q, (3,))
     frames = cartesian_frames(E, Q) if frames is None else _per_point("frames", frames, E, Q, (3, 3))

@@ -17,8 +17,13 @@ def element_dofs(cells: np.ndarray, dim: int) -> np.ndarray:
     return (cells[:, :, None] * dim + np.arange(dim)).reshape(cells.shape[0], -1)
 
 
-def reduced_pattern(cells: np.ndarray, dim: int, free: np.ndarray, n_dofs: int, chunk: int = 16384):
+def reduced_pattern(cells: np.ndarray, dim: int, free: np.ndarray, n_dofs: int, chunk: int = 16384,
+                    points: np.ndarray | None = None):
     """(SparsePattern over the free DOFs, scatter index (E, kd*kd) into CSR data; nnz = dump).
+
+    ``points`` (N, dim): the unknowns are nodal displacements (``dim`` per node) and the
+    pattern carries each free DOF's node position and component (what the AMG backend makes its
+    rigid-body modes of).
 
     Built from the node graph — E·k² node pairs, not E·(k·dim)² DOF pairs — then expanded to
     DOF blocks: at 45,000 DOFs (tet4) 0.3 s and ~100 MiB of temporaries instead of 2.6 s and
@@ -71,4 +76,10 @@ def reduced_pattern(cells: np.ndarray, dim: int, free: np.ndarray, n_dofs: int, 
         idx = (base[:, :, :, None, None] + col[:, :, None, :, None] + rk[:, None, None, :, :])
         ok = (rdof[:, :, :, None, None] >= 0) & fmask[c][:, None, None, :, :]
         scatter[e0:e0 + chunk] = np.where(ok, idx, nnz).reshape(len(c), -1)
-    return SparsePattern(nf, indptr, indices), scatter
+    coords = comps = None
+    if points is not None:
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != (n_nodes, dim):
+            raise ValueError(f"points has shape {points.shape}, expected {(n_nodes, dim)}")
+        coords, comps = points[free_node], np.asarray(free) % dim
+    return SparsePattern(nf, indptr, indices, coords, comps), scatter

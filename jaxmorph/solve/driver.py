@@ -132,9 +132,12 @@ def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptio
                 stacklevel=2)
     if not result.converged:
         last = steps[-1]
+        pattern = getattr(problem, "pattern", None)
+        errors = pattern.solver_errors() if pattern is not None else {}
+        why = "".join(f"; linear solver {k}: {v}" for k, v in errors.items())
         raise ConvergenceError(
             f"Newton solve did not converge: {OUTCOME_TEXT.get(int(out.status), out.status)}, reached t = "
             f"{float(out.s):.4g} of 1 after {n} attempts; last attempt at t = {last.t:.4g}: "
             f"{STATUS_TEXT.get(last.status, last.status)} after {last.iterations} iterations, residual history "
-            f"{[f'{r:.2e}' for r in last.residuals[-6:]]}", result)
+            f"{[f'{r:.2e}' for r in last.residuals[-6:]]}{why}", result)
     return result

@@ -3,9 +3,10 @@
 * :class:`SparsePattern`: a fixed symmetric CSR pattern; it owns the host solvers built on it
   (``pattern.solver(name)``), so their symbolic analysis and factors live as long as the
   problems and compiled code that hold the pattern.
-* :data:`BACKENDS`: the host direct solvers installed here by name (scipy/MKL/SuiteSparse
-  factorisations, one module per family in :mod:`jaxmorph.solve.backends`), the default choice
-  (:func:`default_backend_name`) and :func:`make_backend`.
+* :data:`BACKENDS`: the host solvers installed here by name (scipy/MKL/SuiteSparse
+  factorisations and pyamg multigrid, one module per family in :mod:`jaxmorph.solve.backends`),
+  the default choice (:func:`default_backend_name`: direct, multigrid above a size) and
+  :func:`make_backend`.
 
 Compiled code reaches them through :func:`jaxmorph.solve.linsolve.linear_solve` (an XLA custom
 call, :mod:`jaxmorph.solve.hostcall`); the JAX-native Krylov solver is :mod:`jaxmorph.solve.krylov`.
@@ -23,7 +24,7 @@ import scipy.sparse as sp
 
 from jaxmorph.solve.backends import INSTALLED, HostBackend, LinearSolverError, SingularMatrixError
 
-__all__ = ["BACKENDS", "HostBackend", "LinearSolverError", "PREFERENCE", "SingularMatrixError",
+__all__ = ["AMG_MIN_DOFS", "BACKENDS", "HostBackend", "LinearSolverError", "PREFERENCE", "SingularMatrixError",
            "SparsePattern", "available_backends", "default_backend_name", "make_backend",
            "pattern_by_digest", "register_backend"]
 
@@ -54,7 +55,8 @@ class SparsePattern:
     :meth:`release` frees them at once.
     """
 
-    def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray):
+    def __init__(self, n: int, indptr: np.ndarray, indices: np.ndarray,
+                 dof_coordinates: np.ndarray | None = None, dof_components: np.ndarray | None = None):
         self.n = int(n)
         self.indptr = np.asarray(indptr, dtype=np.int64)
         self.indices = np.asarray(indices, dtype=np.int64)
@@ -72,6 +74,16 @@ class SparsePattern:
         self.diag = np.nonzero(self.indices == rows)[0]
         if self.diag.size != self.n:
             raise ValueError("pattern lacks diagonal entries")
+        #: where each row's DOF sits (n, d) and which displacement component it is (n,), when the
+        #: unknowns are nodal displacements; the AMG backend builds its rigid-body modes from them.
+        #: Not part of the content hash: equal patterns share solvers, and a preconditioner built
+        #: from another equal pattern's coordinates only converges differently, never wrongly.
+        self.dof_coordinates = None if dof_coordinates is None else np.asarray(dof_coordinates, np.float64)
+        self.dof_components = None if dof_components is None else np.asarray(dof_components, np.int8)
+        if self.dof_coordinates is not None and (self.dof_coordinates.shape[0] != self.n or
+                                                 self.dof_components is None or
+                                                 self.dof_components.shape != (self.n,)):
+            raise ValueError("dof_coordinates must be (n, d) with dof_components (n,)")
         with _STORES_LOCK:
             store = _STORES.get(self._digest)
             if store is None:
@@ -86,12 +98,18 @@ class SparsePattern:
 
     def solver(self, name: str | None = "auto") -> "HostBackend":
         """The host backend ``name`` (``"auto"``: the default) on this pattern, built on first use."""
-        name = default_backend_name() if name in (None, "auto") else name
+        name = default_backend_name(self) if name in (None, "auto") else name
         st = self._store
         with st.lock:
             if name not in st.solvers:
                 st.solvers[name] = make_backend(name, self)
             return st.solvers[name]
+
+    def solver_errors(self) -> dict[str, str]:
+        """The last error of each solver held for this pattern that has one (for messages)."""
+        with self._store.lock:
+            held = list(self._store.solvers.items())
+        return {name: s.last_error for name, s in held if s.last_error}
 
     def release(self) -> None:
         """Drop every solver held for this pattern (their analysis and factors are freed)."""
@@ -148,21 +166,34 @@ def available_backends() -> list[str]:
     return first + sorted(n for n in BACKENDS if n not in first)
 
 
-def default_backend_name() -> str:
-    """The fastest correct backend installed here (measurements: benchmarks/bench_linear.py).
+#: free DOFs from which the automatic choice is the AMG backend, for a displacement field
+#: (a pattern with :attr:`SparsePattern.dof_coordinates`): the growth cube measured in
+#: benchmarks/README.md ("Large meshes") — below it Pardiso is faster; above it the direct
+#: factorisation's fill (and time) grows faster than the multigrid hierarchy
+AMG_MIN_DOFS = 250_000
 
-    ``JAXMORPH_LINEAR_SOLVER`` in the environment overrides the choice.
+
+def default_backend_name(pattern: SparsePattern | None = None) -> str:
+    """The fastest correct backend installed here for ``pattern`` (measurements:
+    benchmarks/bench_linear.py, benchmarks/README.md "Large meshes").
+
+    A direct factorisation (the first of :data:`PREFERENCE` installed); the AMG backend for a
+    displacement pattern of at least :data:`AMG_MIN_DOFS` rows (without ``pattern``: the
+    direct choice). ``JAXMORPH_LINEAR_SOLVER`` in the environment overrides the choice.
     """
     env = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
     if env and env != "auto":
         return env
+    if (pattern is not None and "amg" in BACKENDS and pattern.n >= AMG_MIN_DOFS
+            and pattern.dof_coordinates is not None):
+        return "amg"
     return next((name for name in PREFERENCE if name in BACKENDS), "superlu")
 
 
 def make_backend(name: str | None, pattern: SparsePattern) -> HostBackend:
-    """A new host backend ``name`` (None / ``"auto"``: the default) on ``pattern``; ValueError
-    for a name not registered here."""
-    name = default_backend_name() if name in (None, "auto") else name
+    """A new host backend ``name`` (None / ``"auto"``: the default for ``pattern``) on
+    ``pattern``; ValueError for a name not registered here."""
+    name = default_backend_name(pattern) if name in (None, "auto") else name
     try:
         cls = BACKENDS[name]
     except KeyError:

@@ -51,13 +51,13 @@ def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray
     return np.ascontiguousarray(x).reshape(batch + (pattern.n,))
 
 
-def check_solver_name(name: str) -> None:
+def check_solver_name(name: str, pattern: SparsePattern | None = None) -> None:
     """Refuse an unknown backend name (an argument or ``JAXMORPH_LINEAR_SOLVER``) when the solve
     is traced, not as an error buried in a failed host callback."""
     from jaxmorph.errors import ParameterError
     from jaxmorph.solve.linear import BACKENDS, default_backend_name
 
-    resolved = default_backend_name() if name in (None, "auto") else name
+    resolved = default_backend_name(pattern) if name in (None, "auto") else name
     if resolved not in BACKENDS:
         src = "JAXMORPH_LINEAR_SOLVER" if name in (None, "auto") else "linear_solver"
         raise ParameterError(f"unknown linear solver {resolved!r} ({src}); available here: "
@@ -93,7 +93,7 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     """
     if name == "cg":
         return cg_solve(pattern, data, b)
-    check_solver_name(name)
+    check_solver_name(name, pattern)
     out = jax.ShapeDtypeStruct(b.shape, jnp.float64)
     args = (data, b) if rtol is None else (data, b, jnp.asarray(rtol, jnp.float64))
     return hostcall.call("jaxmorph_linear_solve", out, *args, vmap_method="expand_dims",
@@ -103,7 +103,7 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
 def held_solve(pattern: SparsePattern, name: str, b: Float[Array, " n"]) -> Float[Array, " n"]:
     """The factors the solver holds on ``pattern`` applied to ``b`` — an approximate solve with
     whatever matrix was factorised last, no assembly, no refinement; NaN if none is held."""
-    check_solver_name(name)
+    check_solver_name(name, pattern)
     return hostcall.call("jaxmorph_held_solve", jax.ShapeDtypeStruct(b.shape, jnp.float64), b,
                          pattern=pattern.digest, solver=str(name))
 

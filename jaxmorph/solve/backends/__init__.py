@@ -21,6 +21,11 @@ name           package (pip)                                method
 ``superlu``    scipy                                        SuperLU, minimum-degree ordering on
                                                             Aᵀ + A, diagonal pivot threshold
                                                             0.01
+``amg``        ``pyamg``                                    iterative: smoothed-aggregation
+                                                            multigrid (rigid-body modes)
+                                                            preconditioning CG, GMRES fallback;
+                                                            the automatic choice above
+                                                            :data:`~jaxmorph.solve.linear.AMG_MIN_DOFS`
 =============  ==========================================  ===================================
 
 Every backend checks each solution (:class:`~jaxmorph.solve.backends.base.HostBackend`).
@@ -31,10 +36,10 @@ See ``benchmarks/bench_linear.py`` for the measurements behind
 :func:`jaxmorph.solve.linear.default_backend_name`.
 """
 
-from jaxmorph.solve.backends import cholmod, klu, mumps, pardiso, superlu
+from jaxmorph.solve.backends import amg, cholmod, klu, mumps, pardiso, superlu
 from jaxmorph.solve.backends.base import HostBackend, LinearSolverError, SingularMatrixError, variant
 
-_FAMILIES = (pardiso, mumps, cholmod, klu, superlu)
+_FAMILIES = (pardiso, mumps, cholmod, klu, superlu, amg)
 
 #: the backend classes installed here, by name (what :data:`jaxmorph.solve.linear.BACKENDS` starts with)
 INSTALLED: dict[str, type[HostBackend]] = {cls.name: cls for f in _FAMILIES for cls in f.BACKENDS}
