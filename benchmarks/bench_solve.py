@@ -30,7 +30,7 @@ def rss_mib() -> float:
 
 
 def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, steps: int = 1,
-            predictor: bool = False) -> dict:
+            predictor: bool = False, once: bool = False) -> dict:
     import numpy as np
 
     from jaxmorph.solve import NewtonOptions, solve
@@ -44,23 +44,30 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, step
     rss_before = rss_mib()
     opts = NewtonOptions(rtol=rtol, linear_solver=solver)
     # The first solve traces and compiles; the second, on the same shapes, is the solve alone.
-    t0 = time.perf_counter()
-    solve(p, opts=opts, steps=steps, predictor=predictor)
-    first_s = time.perf_counter() - t0
+    # ``once`` (large meshes): one solve, split at the start of its execution.
     t0 = time.perf_counter()
     r = solve(p, opts=opts, steps=steps, predictor=predictor)
-    solve_s = time.perf_counter() - t0
-    compile_s = max(first_s - solve_s, 0.0)
+    first_s = time.perf_counter() - t0
+    if once:
+        compile_s, solve_s = r.compile_seconds, first_s - r.compile_seconds
+    else:
+        t0 = time.perf_counter()
+        r = solve(p, opts=opts, steps=steps, predictor=predictor)
+        solve_s = time.perf_counter() - t0
+        compile_s = max(first_s - solve_s, 0.0)
     x = mesh.points + r.u
     from jaxmorph.solve.linear import default_backend_name
 
+    name = default_backend_name(p.pattern) if solver == "auto" else solver
     out = dict(problem=problem, n=n, cell_type=cell_type, steps=steps, predictor=predictor,
-               solver=default_backend_name() if solver == "auto" else solver, rtol=rtol, dofs=mesh.n_points * 3,
+               solver=name, rtol=rtol, dofs=mesh.n_points * 3,
                free_dofs=p.n_free, nnz=p.pattern.nnz, setup_s=setup, compile_s=compile_s, solve_s=solve_s,
                newton_iterations=r.iterations,
                continuation_steps=len(r.accepted), rejected_steps=len(r.steps) - len(r.accepted),
                s_per_iteration=solve_s / max(r.iterations, 1), peak_rss_mib=rss_mib(),
                rss_before_solve_mib=rss_before)
+    info = p.pattern.solver(name).info() if name != "cg" else {}
+    out["linear_solver_info"] = {k: v for k, v in info.items() if k not in ("name", "n", "nnz")}
     if problem == "cube":
         out["max_nodal_error"] = float(np.abs(x - mesh.points * [2.0, 0.5, 1.0]).max())
     else:
@@ -95,7 +102,7 @@ def overhead(repeat: int = 20) -> list[dict]:
                 t0 = time.perf_counter()
                 r = solve(p, opts=opts)
                 per.append((time.perf_counter() - t0) / r.iterations)
-            rows.append(dict(case=name, free_dofs=p.n_free, solver=default_backend_name() if solver == "auto" else solver,
+            rows.append(dict(case=name, free_dofs=p.n_free, solver=default_backend_name(p.pattern) if solver == "auto" else solver,
                              iterations=r.iterations, ms_per_iteration_median=1e3 * float(np.median(per)),
                              ms_per_iteration_min=1e3 * float(np.min(per))))
             print(rows[-1], flush=True)
@@ -109,6 +116,7 @@ def main():
     ap.add_argument("--rtol", type=float, default=1e-10)
     ap.add_argument("--steps", type=int, default=1, help="initial continuation steps (1/dt)")
     ap.add_argument("--predictor", action="store_true", help="continuation with the tangent predictor")
+    ap.add_argument("--once", action="store_true", help="one solve (compile time from its start of execution)")
     ap.add_argument("--sizes", default=None, help="e.g. cube=10,16;beam=4,8")
     ap.add_argument("--out", default=str(HERE / "results" / "solve.json"))
     ap.add_argument("--overhead", action="store_true", help="only the per-iteration overhead at ~500 DOFs")
@@ -121,7 +129,7 @@ def main():
         return
     if args.one:
         prob, n, ct = args.one
-        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps, args.predictor)))
+        print(json.dumps(run_one(prob, int(n), ct, args.solver, args.rtol, args.steps, args.predictor, args.once)))
         return
     sizes = SIZES
     if args.sizes:

@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 from jaxmorph.errors import JaxmorphError
 from jaxmorph.solve import linear
-from jaxmorph.solve.linear import SingularMatrixError, available_backends
+from jaxmorph.solve.linear import LinearSolverError, SingularMatrixError, available_backends
 
 NAMES = sorted(linear.BACKENDS)
 
@@ -181,9 +181,12 @@ def test_singular_raises(name, kind):
         A = sp.csr_matrix(A)
     pattern, data = _pattern(A)
     b = np.random.default_rng(3).standard_normal(A.shape[0])
-    # the backend contract: factorize + _solve raise a clear error, never return garbage
+    # the backend contract: factorize + _solve raise a clear error, never return garbage; an
+    # iterative solver (amg) cannot tell a singular matrix from one it does not converge on, and
+    # says both (LinearSolverError naming a singular tangent as the likely cause)
     be = linear.BACKENDS[name](pattern)
-    with pytest.raises(SingularMatrixError, match="singular"):
+    expected = (SingularMatrixError, LinearSolverError) if name == "amg" else SingularMatrixError
+    with pytest.raises(expected, match="singular"):
         be.factorize(data)
         be._solve(b)
     assert isinstance(SingularMatrixError("x"), (JaxmorphError, ValueError))

@@ -25,7 +25,9 @@ Why these choices:
   so CG runs through negative curvature; only if it breaks down (``pᵀAp`` or ``rᵀM⁻¹r``
   zero or non-finite) or has not converged in :attr:`AMGBackend.cg_max_iter` iterations does
   restarted GMRES (any non-singular matrix and preconditioner) continue from CG's iterate.
-* **Tolerance**: relative residual :attr:`AMGBackend.rtol` = 1e-12 in the 2-norm. Newton's
+* **Tolerance**: relative residual :attr:`AMGBackend.rtol` = 1e-12 in the 2-norm, or a
+  normwise backward error of 1e-15 where an ill-conditioned K makes the residual stall at
+  round-off level first (the accuracy of a direct solve). Newton's
   direction then has the accuracy of a direct solve for its purposes (Newton stops at a
   relative residual of 1e-10, so an inner error of 1e-12 costs it no iteration), and an
   implicit-differentiation tangent or adjoint has a relative error of about κ · 1e-12. The
@@ -79,8 +81,15 @@ class AMGBackend(HostBackend):
     """
 
     name = "amg"
+    #: a growth tangent with a few negative eigenvalues (far from equilibrium) is solved; a
+    #: strongly indefinite or saddle-point matrix is not what smoothed aggregation is for
+    #: (tests/test_linear_backends.py skips those for it)
+    supports_indefinite = False
     #: relative residual ‖b − Ax‖ / ‖b‖ each solve reaches
     rtol: float = 1e-12
+    #: ... or normwise backward error reached (what a backward-stable direct solve gives, ~1e-16,
+    #: within a factor of ten)
+    backward_tol: float = 1e-15
     #: CG iterations before GMRES takes over
     cg_max_iter: int = 300
     #: GMRES restart length and total iterations of the fallback
@@ -92,13 +101,16 @@ class AMGBackend(HostBackend):
     max_refine: int = 1
     #: pyamg options (see :func:`pyamg.smoothed_aggregation_solver`)
     smooth: str = "energy"
-    max_coarse: int = 500
+    #: the coarsest level is solved with a dense pseudo-inverse (robust for a singular or
+    #: indefinite coarse operator); keep it small: its SVD is cubic (651 rows: 3 s on 2 cores)
+    max_coarse: int = 60
 
     def __init__(self, pattern):
         super().__init__(pattern)
         self._ml = None
         self._A32 = None
         self._index32 = None
+        self._binf = 0.0
         self.krylov_iterations: list[int] = []  # per solve, for tests and benchmarks
         self.gmres_fallbacks = 0
         self.setup_seconds = 0.0
@@ -145,6 +157,15 @@ class AMGBackend(HostBackend):
         return x
 
     # ---------------------------------------------------------------- Krylov
+    def _done(self, x, r, bn) -> bool:
+        """Relative residual ≤ :attr:`rtol`, or normwise backward error
+        ``‖r‖∞ / (‖A‖∞ ‖x‖∞ + ‖b‖∞)`` ≤ :attr:`backward_tol` — where K is ill-conditioned (a
+        thin strip in bending) the residual of a Krylov method stalls above rtol at round-off
+        level, and x is then as accurate as a backward-stable direct solve makes it."""
+        if np.linalg.norm(r) <= self.rtol * bn:
+            return True
+        return float(np.max(np.abs(r))) <= self.backward_tol * (self._anorm * float(np.max(np.abs(x))) + self._binf)
+
     def _cg(self, b, bn):
         """Preconditioned CG; (x, converged, iterations)."""
         A, M = self._A32, self._vcycle
@@ -153,7 +174,6 @@ class AMGBackend(HostBackend):
         z = M(r)
         p = z.copy()
         rz = float(r @ z)
-        tol = self.rtol * bn
         for k in range(1, self.cg_max_iter + 1):
             q = A @ p
             pq = float(p @ q)
@@ -162,10 +182,10 @@ class AMGBackend(HostBackend):
             alpha = rz / pq
             x += alpha * p
             r -= alpha * q
-            if np.linalg.norm(r) <= tol:
+            if self._done(x, r, bn):
                 # the recurrence residual drifts from the true one: confirm with the true one
                 r = b - A @ x
-                if np.linalg.norm(r) <= tol:
+                if self._done(x, r, bn):
                     return x, True, k
             z = M(r)
             rz_new = float(r @ z)
@@ -183,11 +203,12 @@ class AMGBackend(HostBackend):
                           maxiter=max(1, self.gmres_max_iter // self.gmres_restart),
                           callback=lambda _: count.__setitem__(0, count[0] + 1),
                           callback_type="pr_norm")
-        ok = bool(np.all(np.isfinite(x))) and np.linalg.norm(b - self._A32 @ x) <= self.rtol * bn
+        ok = bool(np.all(np.isfinite(x))) and self._done(x, b - self._A32 @ x, bn)
         return x, ok, count[0]
 
     def _solve_one(self, b):
         bn = float(np.linalg.norm(b))
+        self._binf = float(np.max(np.abs(b))) if b.size else 0.0
         if bn == 0.0:
             self.krylov_iterations.append(0)
             return np.zeros_like(b)
