@@ -35,12 +35,13 @@ def _tree_rss(pid: int) -> int:
 
 
 def run_case(solver: str, n: int, limit_gib: float) -> dict:
-    env = dict(os.environ, JAXMORPH_CACHE_DIR="off")
+    env = dict(os.environ, JAXMORPH_CACHE_DIR="off", BENCH_LOG="1")
     cmd = ["/usr/bin/time", "-v", sys.executable, str(HERE / "bench_solve.py"), "--one", "cube", str(n), "tet4",
            "--solver", solver, "--once"]
     load = Path("/proc/loadavg").read_text().split()[:3]
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    log = Path(f"/tmp/bench_large_{solver}_{n}.log")  # follow a long run: tail -f
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log.open("w"), text=True, env=env)
     killed = []
 
     def watch():
@@ -53,7 +54,8 @@ def run_case(solver: str, n: int, limit_gib: float) -> dict:
             time.sleep(0.5)
 
     threading.Thread(target=watch, daemon=True).start()
-    out, err = proc.communicate()
+    out, _ = proc.communicate()
+    err = log.read_text()
     wall = time.perf_counter() - t0
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", err)
     peak = int(m.group(1)) / 1024 if m else None

@@ -37,10 +37,16 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, step
     from problems import PROBLEMS
 
     make_mesh, make_problem = PROBLEMS[problem]
+    if os.environ.get("BENCH_LOG"):  # timings of the phases on stderr (large meshes)
+        import logging
+
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(message)s")
     t0 = time.perf_counter()
     mesh = make_mesh(n, cell_type)
     p = make_problem(mesh)
     setup = time.perf_counter() - t0
+    print(f"[bench] problem built in {setup:.1f} s, {p.n_free} free DOFs, peak {rss_mib():.0f} MiB",
+          file=sys.stderr, flush=True)
     rss_before = rss_mib()
     opts = NewtonOptions(rtol=rtol, linear_solver=solver)
     # The first solve traces and compiles; the second, on the same shapes, is the solve alone.

@@ -25,6 +25,11 @@ Why these choices:
   so CG runs through negative curvature; only if it breaks down (``pᵀAp`` or ``rᵀM⁻¹r``
   zero or non-finite) or has not converged in :attr:`AMGBackend.cg_max_iter` iterations does
   restarted GMRES (any non-singular matrix and preconditioner) continue from CG's iterate.
+  A strongly indefinite tangent (the growth cube after its first full step: 11 negative
+  eigenvalues at 13,872 DOFs) is where multigrid is weak: CG needs 4–10× its usual iterations,
+  or never converges; once CG has met negative curvature both methods stop at
+  :attr:`AMGBackend.indefinite_max_iter`, and the failed solve (LinearSolverError → NaN →
+  Newton's NOT_FINITE) makes the continuation cut its step, as for any failed Newton solve.
 * **Tolerance**: relative residual :attr:`AMGBackend.rtol` = 1e-12 in the 2-norm, or a
   normwise backward error of 1e-15 where an ill-conditioned K makes the residual stall at
   round-off level first (the accuracy of a direct solve). Newton's
@@ -43,6 +48,7 @@ then the adjoint solves at the converged state). A Krylov solve that does not co
 from __future__ import annotations
 
 import importlib.util
+import logging
 import time
 
 import numpy as np
@@ -52,6 +58,9 @@ import scipy.sparse.linalg as spla
 from jaxmorph.solve.backends.base import HostBackend, LinearSolverError
 
 __all__ = ["AMGBackend", "rigid_body_modes"]
+
+#: set-up and solve timings at INFO (benchmarks turn it on to follow a long solve)
+log = logging.getLogger(__name__)
 
 
 def rigid_body_modes(coords: np.ndarray, components: np.ndarray) -> np.ndarray:
@@ -92,6 +101,12 @@ class AMGBackend(HostBackend):
     backward_tol: float = 1e-15
     #: CG iterations before GMRES takes over
     cg_max_iter: int = 300
+    #: ... once CG has met negative curvature (pᵀAp < 0: a strongly indefinite tangent far from
+    #: equilibrium, e.g. just after a full growth step), CG and GMRES each stop at this many
+    #: iterations: there multigrid converges slowly if at all (490,050 DOFs: 300 CG + 500 GMRES
+    #: iterations, no convergence, 20 minutes), and failing soon lets the continuation cut its
+    #: step, after which the tangent is definite again
+    indefinite_max_iter: int = 150
     #: GMRES restart length and total iterations of the fallback
     gmres_restart: int = 50
     gmres_max_iter: int = 500
@@ -111,6 +126,7 @@ class AMGBackend(HostBackend):
         self._A32 = None
         self._index32 = None
         self._binf = 0.0
+        self._negative_curvature = False
         self.krylov_iterations: list[int] = []  # per solve, for tests and benchmarks
         self.gmres_fallbacks = 0
         self.setup_seconds = 0.0
@@ -135,6 +151,8 @@ class AMGBackend(HostBackend):
             self._A32, B=self._near_null_space(), symmetry="hermitian", smooth=self.smooth,
             max_coarse=self.max_coarse, keep=False)
         self.setup_seconds = time.perf_counter() - t0
+        log.info("amg: hierarchy of n = %d in %.2f s, levels %s", p.n, self.setup_seconds,
+                 [int(lvl.A.shape[0]) for lvl in self._ml.levels])
 
     # ---------------------------------------------------------------- the preconditioner
     def _vcycle(self, b: np.ndarray) -> np.ndarray:
@@ -174,11 +192,18 @@ class AMGBackend(HostBackend):
         z = M(r)
         p = z.copy()
         rz = float(r @ z)
+        self._negative_curvature = False
+        limit = self.cg_max_iter
         for k in range(1, self.cg_max_iter + 1):
             q = A @ p
             pq = float(p @ q)
             if not (np.isfinite(pq) and pq != 0.0 and np.isfinite(rz) and rz != 0.0):
                 return x, False, k
+            if pq < 0 and not self._negative_curvature:
+                self._negative_curvature = True
+                limit = min(limit, self.indefinite_max_iter)
+            if k > limit:
+                return x, False, k - 1
             alpha = rz / pq
             x += alpha * p
             r -= alpha * q
@@ -198,9 +223,11 @@ class AMGBackend(HostBackend):
         n = self.pattern.n
         M = spla.LinearOperator((n, n), matvec=self._vcycle, dtype=np.float64)
         count = [0]
+        budget = min(self.gmres_max_iter, self.indefinite_max_iter) if self._negative_curvature \
+            else self.gmres_max_iter
         x, _ = spla.gmres(self._A32, b, x0=x0, rtol=self.rtol, atol=0.0, M=M,
-                          restart=self.gmres_restart,
-                          maxiter=max(1, self.gmres_max_iter // self.gmres_restart),
+                          restart=min(self.gmres_restart, budget),
+                          maxiter=max(1, budget // self.gmres_restart),
                           callback=lambda _: count.__setitem__(0, count[0] + 1),
                           callback_type="pr_norm")
         ok = bool(np.all(np.isfinite(x))) and self._done(x, b - self._A32 @ x, bn)
@@ -212,7 +239,10 @@ class AMGBackend(HostBackend):
         if bn == 0.0:
             self.krylov_iterations.append(0)
             return np.zeros_like(b)
+        t0 = time.perf_counter()
         x, ok, its = self._cg(b, bn)
+        log.info("amg: CG %s in %d iterations, %.2f s", "converged" if ok else "stopped", its,
+                 time.perf_counter() - t0)
         if not ok:
             self.gmres_fallbacks += 1
             x0 = x if np.all(np.isfinite(x)) else np.zeros_like(b)
