@@ -141,6 +141,11 @@ def test_krylov_failure_is_a_clear_error():
     be.factorize(data)
     with pytest.raises(JaxmorphError, match="singular|did not converge"):
         be._solve(np.random.default_rng(4).standard_normal(A.shape[0]))
+    # the pattern's solvers keep the reason, which solve()'s ConvergenceError then quotes
+    pattern = be.pattern
+    assert pattern.solver_errors() == {}
+    assert np.all(np.isnan(pattern.solver("amg").solve(data, np.random.default_rng(4).standard_normal(A.shape[0]))))
+    assert "singular" in pattern.solver_errors()["amg"]
 
 
 def test_automatic_choice_by_size(monkeypatch):

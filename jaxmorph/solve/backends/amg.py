@@ -27,9 +27,10 @@ Why these choices:
   restarted GMRES (any non-singular matrix and preconditioner) continue from CG's iterate.
   A strongly indefinite tangent (the growth cube after its first full step: 11 negative
   eigenvalues at 13,872 DOFs) is where multigrid is weak: CG needs 4–10× its usual iterations,
-  or never converges; once CG has met negative curvature both methods stop at
-  :attr:`AMGBackend.indefinite_max_iter`, and the failed solve (LinearSolverError → NaN →
-  Newton's NOT_FINITE) makes the continuation cut its step, as for any failed Newton solve.
+  or never converges (nor does GMRES); once CG has met negative curvature it stops at
+  :attr:`AMGBackend.indefinite_max_iter`, with no GMRES, and the failed solve
+  (LinearSolverError → NaN → Newton's NOT_FINITE) makes the continuation cut its step, as for
+  any failed Newton solve; the tangents of the shorter step are definite again.
 * **Tolerance**: relative residual :attr:`AMGBackend.rtol` = 1e-12 in the 2-norm, or a
   normwise backward error of 1e-15 where an ill-conditioned K makes the residual stall at
   round-off level first (the accuracy of a direct solve). Newton's
@@ -102,10 +103,11 @@ class AMGBackend(HostBackend):
     #: CG iterations before GMRES takes over
     cg_max_iter: int = 300
     #: ... once CG has met negative curvature (pᵀAp < 0: a strongly indefinite tangent far from
-    #: equilibrium, e.g. just after a full growth step), CG and GMRES each stop at this many
-    #: iterations: there multigrid converges slowly if at all (490,050 DOFs: 300 CG + 500 GMRES
-    #: iterations, no convergence, 20 minutes), and failing soon lets the continuation cut its
-    #: step, after which the tangent is definite again
+    #: equilibrium, e.g. just after a full growth step), CG stops at this many iterations and
+    #: no GMRES follows: there multigrid converges slowly if at all (490,050 DOFs: 300 CG + 500
+    #: GMRES iterations, no convergence, 20 minutes; 114,444 DOFs: 150 GMRES iterations, 62 s,
+    #: no convergence), and failing soon lets the continuation cut its step, after which the
+    #: tangent is definite again
     indefinite_max_iter: int = 150
     #: GMRES restart length and total iterations of the fallback
     gmres_restart: int = 50
@@ -223,11 +225,9 @@ class AMGBackend(HostBackend):
         n = self.pattern.n
         M = spla.LinearOperator((n, n), matvec=self._vcycle, dtype=np.float64)
         count = [0]
-        budget = min(self.gmres_max_iter, self.indefinite_max_iter) if self._negative_curvature \
-            else self.gmres_max_iter
         x, _ = spla.gmres(self._A32, b, x0=x0, rtol=self.rtol, atol=0.0, M=M,
-                          restart=min(self.gmres_restart, budget),
-                          maxiter=max(1, budget // self.gmres_restart),
+                          restart=self.gmres_restart,
+                          maxiter=max(1, self.gmres_max_iter // self.gmres_restart),
                           callback=lambda _: count.__setitem__(0, count[0] + 1),
                           callback_type="pr_norm")
         ok = bool(np.all(np.isfinite(x))) and self._done(x, b - self._A32 @ x, bn)
@@ -243,7 +243,7 @@ class AMGBackend(HostBackend):
         x, ok, its = self._cg(b, bn)
         log.info("amg: CG %s in %d iterations, %.2f s", "converged" if ok else "stopped", its,
                  time.perf_counter() - t0)
-        if not ok:
+        if not ok and not self._negative_curvature:
             self.gmres_fallbacks += 1
             x0 = x if np.all(np.isfinite(x)) else np.zeros_like(b)
             x, ok, its2 = self._gmres(b, x0, bn)
