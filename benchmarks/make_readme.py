@@ -96,17 +96,18 @@ def main():
         rows = []
         for r in sorted(d["rows"], key=lambda r: (r["n"], r["solver"])):
             if "error" in r:
-                rows.append([r.get("dofs", f"n = {r['n']}"), "–", r["solver"], "–", "–", "–", "–", "–", "–",
+                rows.append([r.get("dofs", f"n = {r['n']}"), "–", r["solver"], "–", "–", "–", "–", "–", "–", "–",
                              r.get("peak_rss_mib_time_v"), r["error"].splitlines()[-1][:60], " ".join(r["loadavg_start"])])
                 continue
             info = r.get("linear_solver_info", {})
             its = info.get("krylov_iterations")
             krylov = f"{sum(its)} ({max(its)})" if its else "–"
-            rows.append([r["dofs"], r["free_dofs"], r["solver"], r["newton_iterations"], krylov,
+            rows.append([r["dofs"], r["free_dofs"], r["solver"], r["newton_iterations"],
+                         f"{r['continuation_steps']} ({r['rejected_steps']})", krylov,
                          info.get("setup_seconds"), r["compile_s"], r["solve_s"], r["s_per_iteration"],
                          r["peak_rss_mib_time_v"], r["max_nodal_error"], " ".join(r["loadavg_start"])])
         parts.append("### Large meshes: AMG vs Pardiso (tet4 growth cube, `bench_large.py`)\n\n" + table(
-            ["DOFs", "free", "linear solver", "Newton its", "Krylov its (max/solve)", "AMG set-up s (last)",
+            ["DOFs", "free", "linear solver", "Newton its", "steps (rejected)", "Krylov its (max/solve)", "AMG set-up s (last)",
              "compile s", "solve s", "s/it", "peak MiB (time -v)", "max nodal error", "load avg at start"],
             rows) + "\n\n" + env_line(d))
     d = load("inverse.json")
