@@ -107,13 +107,14 @@ def test_solves_elasticity_to_tolerance_like_a_direct_solve():
 def test_indefinite_tangent_converges():
     """One negative eigenvalue, as the growth cube's tangent at u = 0: the solve still reaches
     the tolerance (CG through negative curvature, or the GMRES fallback)."""
-    K, xy, comp = _elasticity_2d(24)
+    K, xy, comp = _elasticity_2d(16)
     ev = np.linalg.eigvalsh(K.toarray())
     A = (K - 0.5 * (ev[0] + ev[1]) * sp.identity(K.shape[0])).tocsr()
     A.sort_indices()
     be, data = _backend(A, xy, comp)
     b = np.random.default_rng(2).standard_normal(A.shape[0])
     x = be.solve(data, b)
+    assert be._negative_curvature  # CG did meet the negative eigenvalue
     assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b) * 1.0001
     np.testing.assert_allclose(x, sp.linalg.spsolve(A.tocsc(), b), rtol=0, atol=1e-7 * np.abs(x).max())
 
