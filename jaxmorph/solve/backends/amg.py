@@ -134,7 +134,7 @@ class AMGBackend(HostBackend):
         self.setup_seconds = 0.0
 
     def _near_null_space(self):
-        X = getattr(self.pattern, "dof_coordinates", None)
+        X = self.pattern.dof_coordinates
         if X is None:
             return None
         return rigid_body_modes(X, self.pattern.dof_components)
