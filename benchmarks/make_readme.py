@@ -96,7 +96,7 @@ def main():
         rows = []
         for r in sorted(d["rows"], key=lambda r: (r["n"], r["solver"])):
             if "error" in r:
-                rows.append([r.get("dofs", f"n = {r['n']}"), "–", r["solver"], "–", "–", "–", "–", "–", "–", "–",
+                rows.append([r.get("dofs", 3 * (r["n"] + 1) ** 3), "–", r["solver"], "–", "–", "–", "–", "–", "–", "–",
                              r.get("peak_rss_mib_time_v"), r["error"].splitlines()[-1][:60], " ".join(r["loadavg_start"])])
                 continue
             info = r.get("linear_solver_info", {})

@@ -109,6 +109,10 @@ class AMGBackend(HostBackend):
     #: no convergence), and failing soon lets the continuation cut its step, after which the
     #: tangent is definite again
     indefinite_max_iter: int = 150
+    #: ... unless by then the relative residual is below this: a mildly indefinite matrix (the
+    #: unstable equilibrium of a strip clamped at both ends, two negative eigenvalues: 5.5e-11
+    #: at 150 iterations) converges, only more slowly, and CG carries on to cg_max_iter
+    indefinite_progress: float = 1e-6
     #: GMRES restart length and total iterations of the fallback
     gmres_restart: int = 50
     gmres_max_iter: int = 500
@@ -205,7 +209,10 @@ class AMGBackend(HostBackend):
                 self._negative_curvature = True
                 limit = min(limit, self.indefinite_max_iter)
             if k > limit:
-                return x, False, k - 1
+                if np.linalg.norm(r) > self.indefinite_progress * bn:
+                    return x, False, k - 1
+                limit = self.cg_max_iter  # converging: the ordinary budget
+                self._negative_curvature = False  # and the GMRES fallback after it
             alpha = rz / pq
             x += alpha * p
             r -= alpha * q
@@ -241,8 +248,9 @@ class AMGBackend(HostBackend):
             return np.zeros_like(b)
         t0 = time.perf_counter()
         x, ok, its = self._cg(b, bn)
-        log.info("amg: CG %s in %d iterations, %.2f s", "converged" if ok else "stopped", its,
-                 time.perf_counter() - t0)
+        log.info("amg: CG %s in %d iterations, %.2f s, relative residual %.1e%s",
+                 "converged" if ok else "stopped", its, time.perf_counter() - t0,
+                 np.linalg.norm(b - self._A32 @ x) / bn, " (negative curvature)" if self._negative_curvature else "")
         if not ok and not self._negative_curvature:
             self.gmres_fallbacks += 1
             x0 = x if np.all(np.isfinite(x)) else np.zeros_like(b)
