@@ -183,7 +183,7 @@ def test_newton_with_amg_reaches_the_affine_answer():
     assert info["factorizations"] >= r.iterations and max(info["krylov_iterations"]) < 100
 
 
-@pytest.mark.slow  # two compiled equilibria with jacrev: 44 s at load 7, ~15 s quiet
+@pytest.mark.slow  # two compiled equilibria with jacrev: 18-27 s with an empty cache (44 s at load 7)
 def test_gradient_through_equilibrium_matches_direct_solver():
     """Implicit differentiation with the AMG tangent/adjoint solves: the bilayer strip of
     test_implicit (stressed, not affine), its Jacobian in (stretch exponent, modulus scale)."""

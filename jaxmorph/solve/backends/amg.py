@@ -28,7 +28,8 @@ Why these choices:
   A strongly indefinite tangent (the growth cube after its first full step: 11 negative
   eigenvalues at 13,872 DOFs) is where multigrid is weak: CG needs 4–10× its usual iterations,
   or never converges (nor does GMRES); once CG has met negative curvature it stops at
-  :attr:`AMGBackend.indefinite_max_iter`, with no GMRES, and the failed solve
+  :attr:`AMGBackend.indefinite_max_iter` unless it is converging (relative residual below
+  :attr:`AMGBackend.indefinite_progress`), with no GMRES, and the failed solve
   (LinearSolverError → NaN → Newton's NOT_FINITE) makes the continuation cut its step, as for
   any failed Newton solve; the tangents of the shorter step are definite again.
 * **Tolerance**: relative residual :attr:`AMGBackend.rtol` = 1e-12 in the 2-norm, or a
