@@ -12,15 +12,16 @@ import pytest
 import scipy.sparse as sp
 
 import jaxmorph  # noqa: F401
-from jaxmorph.constraints import fix, symmetry
+from jaxmorph.constraints import symmetry
 from jaxmorph.materials import NeoHookean
-from jaxmorph.mesh import box, rectangle
+from jaxmorph.mesh import box
 from jaxmorph.solid import solid_problem
 from jaxmorph.solve import NewtonOptions, linear, solve
 from jaxmorph.solve.backends.amg import AMGBackend, rigid_body_modes
 from jaxmorph.errors import JaxmorphError
 from jaxmorph.solve.backends.base import LinearSolverError, variant
 from jaxmorph.solve.implicit import equilibrium
+from test_linear_backends import elasticity_2d
 
 pytestmark = pytest.mark.skipif("amg" not in linear.BACKENDS, reason="pyamg is not installed")
 
@@ -28,29 +29,10 @@ pytestmark = pytest.mark.skipif("amg" not in linear.BACKENDS, reason="pyamg is n
 def _elasticity_2d(m: int, nu: float = 0.3):
     """P1 plane-strain elasticity on the unit square, left edge clamped: (K, coordinates and
     component of each free DOF)."""
-    g = np.linspace(0, 1, m + 1)
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    xy = np.stack([X.ravel(), Y.ravel()], 1)
-    idx = np.arange((m + 1) ** 2).reshape(m + 1, m + 1)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    tri = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    lam, mu = nu / ((1 + nu) * (1 - 2 * nu)), 1 / (2 * (1 + nu))
-    D = np.array([[lam + 2 * mu, lam, 0], [lam, lam + 2 * mu, 0], [0, 0, mu]])
-    P = xy[tri]
-    J = np.stack([P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]], axis=2)
-    G = np.einsum("aj,cji->cai", np.array([[-1, -1], [1, 0], [0, 1]], float), np.linalg.inv(J))
-    B = np.zeros((len(tri), 3, 6))
-    B[:, 0, 0::2], B[:, 1, 1::2] = G[:, :, 0], G[:, :, 1]
-    B[:, 2, 0::2], B[:, 2, 1::2] = G[:, :, 1], G[:, :, 0]
-    Ke = np.einsum("cki,kl,clj->cij", B, D, B) * (0.5 * np.abs(np.linalg.det(J)))[:, None, None]
-    dofs = (2 * tri[:, :, None] + np.arange(2)).reshape(len(tri), -1)
-    n = 2 * len(xy)
-    K = sp.csr_matrix((Ke.ravel(), (np.repeat(dofs, 6, 1).ravel(), np.tile(dofs, (1, 6)).ravel())), shape=(n, n))
-    free = np.setdiff1d(np.arange(n), np.concatenate([2 * idx[0], 2 * idx[0] + 1]))
-    K = K[free][:, free].tocsr()
-    K = 0.5 * (K + K.T)
+    K, xy, comp = elasticity_2d(m, nu=nu, with_dofs=True)
+    K = (0.5 * (K + K.T)).tocsr()  # the canonical pattern of a symmetrised sum (the tests rebuild one)
     K.sort_indices()
-    return K.tocsr(), xy[free // 2], free % 2
+    return K, xy, comp
 
 
 def _backend(K, coords=None, comps=None, cls=AMGBackend):
@@ -187,13 +169,7 @@ def test_newton_with_amg_reaches_the_affine_answer():
 def test_gradient_through_equilibrium_matches_direct_solver():
     """Implicit differentiation with the AMG tangent/adjoint solves: the bilayer strip of
     test_implicit (stressed, not affine), its Jacobian in (stretch exponent, modulus scale)."""
-    mesh = rectangle(12, 2, (1.0, 0.1), "tri6")
-    low = mesh.points[mesh.cells[:, :3], 1].mean(axis=1) < 0.05
-    lam = np.ones((mesh.n_cells, 3))
-    lam[low, 0] = 1.1
-    prob = solid_problem(mesh, NeoHookean.from_E_nu(1.0, 0.3),
-                         [symmetry("left", 0), fix("right", 0), fix(np.array([0]), 1)], stretches=lam)
-    tip = int(np.argmin(np.sum((mesh.points - [0.5, 0.1]) ** 2, axis=1)))
+    from test_implicit import PROBLEM as prob, TIP as tip
 
     def displaced(theta, solver):
         q = prob.with_stretches(prob.growth.stretches ** theta[0])

@@ -31,9 +31,9 @@ def laplacian_2d(m: int, shift: float = 0.0) -> sp.csr_matrix:
     return (sp.kron(T, I) + sp.kron(I, T) - shift * sp.identity(m * m)).tocsr()
 
 
-def elasticity_2d(m: int, E: float = 1.0, nu: float = 0.3) -> sp.csr_matrix:
+def elasticity_2d(m: int, E: float = 1.0, nu: float = 0.3, with_dofs: bool = False):
     """P1 plane-strain elasticity on the unit square (m × m squares, 2 triangles each), left
-    edge clamped."""
+    edge clamped; ``with_dofs``: also the coordinates (n, 2) and component (n,) of each free DOF."""
     g = np.linspace(0, 1, m + 1)
     X, Y = np.meshgrid(g, g, indexing="ij")
     xy = np.stack([X.ravel(), Y.ravel()], 1)
@@ -58,7 +58,8 @@ def elasticity_2d(m: int, E: float = 1.0, nu: float = 0.3) -> sp.csr_matrix:
     K = sp.csr_matrix((Ke.ravel(), (np.repeat(dofs, 6, 1).ravel(), np.tile(dofs, (1, 6)).ravel())),
                       shape=(n, n))
     free = np.setdiff1d(np.arange(n), np.concatenate([2 * idx[0], 2 * idx[0] + 1]))
-    return K[free][:, free].tocsr()
+    K = K[free][:, free].tocsr()
+    return (K, xy[free // 2], free % 2) if with_dofs else K
 
 
 def saddle_point(m: int) -> sp.csr_matrix:
