@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import broadcast_device, device_array, is_traced
 from jaxmorph.constraints import Constraints, Dirichlet, build_constraints
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import ParameterError
@@ -68,15 +69,16 @@ def _density(plane: str, d: int):
 
 def _per_point(name: str, value, E: int, Q: int, tail: tuple) -> jnp.ndarray:
     """``value`` of shape tail, (E,)+tail or (E, Q)+tail broadcast to (E, Q)+tail; else an error."""
-    a = jnp.asarray(value, jnp.float64)
+    shape = np.shape(value)
     shapes = [tail, (E,) + tail, (E, Q) + tail]
-    if a.shape == tail:
-        return jnp.broadcast_to(a, (E, Q) + tail)
-    if a.shape == (E,) + tail:
-        return jnp.broadcast_to(a[:, None], (E, Q) + tail)
-    if a.shape == (E, Q) + tail:
-        return a
-    raise ParameterError(f"{name} has shape {a.shape}; expected one of {shapes} "
+    if shape == tail:
+        return broadcast_device(value, (E, Q) + tail)
+    if shape == (E,) + tail:
+        a = value if is_traced(value) else np.asarray(value, np.float64)
+        return broadcast_device(a[:, None], (E, Q) + tail)
+    if shape == (E, Q) + tail:
+        return device_array(value, np.float64)
+    raise ParameterError(f"{name} has shape {shape}; expected one of {shapes} "
                          f"(E = {E} cells, Q = {Q} quadrature points)")
 
 
@@ -178,13 +180,13 @@ def solid_problem(mesh: Mesh, material: Material, bcs: Sequence[Dirichlet] = (),
         raise ParameterError("every DOF is constrained: nothing to solve")
     pattern, scatter = reduced_pattern(mesh.cells, mesh.dim, cons.free, cons.n_dofs, points=mesh.points)
 
-    stretches = _per_point("stretches", jnp.ones(3) if stretches is None else stretches, E, Q, (3,))
+    stretches = _per_point("stretches", np.ones(3) if stretches is None else stretches, E, Q, (3,))
     frames = cartesian_frames(E, Q) if frames is None else _per_point("frames", frames, E, Q, (3, 3))
     growth = Growth(frames=frames, stretches=stretches)
 
     return SolidProblem(
-        points=jnp.asarray(mesh.points), cells=jnp.asarray(mesh.cells), dNdX=jnp.asarray(geo.dNdX),
-        wdet=jnp.asarray(geo.wdet), material=per_cell(material, E), growth=growth,
-        free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
-        fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter), pattern=pattern,
+        points=device_array(mesh.points), cells=device_array(mesh.cells), dNdX=device_array(geo.dNdX),
+        wdet=device_array(geo.wdet), material=per_cell(material, E), growth=growth,
+        free=device_array(cons.free), fixed=device_array(cons.fixed),
+        fixed_values=device_array(cons.fixed_values), scatter=device_array(scatter), pattern=pattern,
         dim=mesh.dim, n_points=mesh.n_points, plane=plane)

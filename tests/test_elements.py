@@ -33,6 +33,17 @@ def test_reproduces_polynomials_of_its_order(name):
                                grad, atol=1e-12)
 
 
+@pytest.mark.parametrize("name", sorted(ELEMENTS))
+def test_closed_form_basis_equals_the_traceable_shape_function(name):
+    """N and dN (numpy, closed form) against the jnp shape_fn and its jax.jacfwd, at random points."""
+    import jax
+
+    el = ELEMENTS[name]
+    xi = np.random.default_rng(2).dirichlet(np.ones(el.dim + 1), size=6)[:, 1:]
+    np.testing.assert_allclose(el.N(xi), np.asarray(jax.vmap(el.shape_fn)(xi)), rtol=0, atol=2e-15)
+    np.testing.assert_allclose(el.dN(xi), np.asarray(jax.vmap(jax.jacfwd(el.shape_fn))(xi)), rtol=0, atol=4e-15)
+
+
 def _simplex_monomial(alpha):
     """∫ over the unit simplex of Π x_i^a_i = Π a_i! / (d + Σ a_i)!"""
     return math.prod(math.factorial(a) for a in alpha) / math.factorial(len(alpha) + sum(alpha))

@@ -1,7 +1,7 @@
 """Lagrange shape functions on reference simplices, in VTK/meshio node order.
 
-The one table of them: :data:`ELEMENTS` (JAX-traceable, gradients by ``jax.jacfwd``, evaluated
-through a cache) and :func:`tri6_shape` / :func:`tri6_gradient`, the P2 triangle in closed form
+The one table of them: :data:`ELEMENTS` (JAX-traceable ``shape_fn``; ``Element.N``/``dN``
+evaluate the same basis in closed form with numpy, through a cache) and :func:`tri6_shape` / :func:`tri6_gradient`, the P2 triangle in closed form
 for numpy or jax.numpy arrays (the shell and the P2 surface tools).
 """
 
@@ -11,7 +11,6 @@ import functools
 from typing import Callable
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -46,16 +45,20 @@ def tri6_gradient(xi, xp=np):
     return xp.stack([dx, dy], axis=-1)
 
 
+_TRI_EDGES = [(0, 1), (1, 2), (2, 0)]
+_TET_EDGES = [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)]
+
+
 def _tet10(xi):
     L = _bary(xi)
-    edges = [(0, 1), (1, 2), (2, 0), (0, 3), (1, 3), (2, 3)]
-    return jnp.concatenate([L * (2 * L - 1), jnp.stack([4 * L[i] * L[j] for i, j in edges])])
+    return jnp.concatenate([L * (2 * L - 1), jnp.stack([4 * L[i] * L[j] for i, j in _TET_EDGES])])
 
 
 class Element(eqx.Module):
     """A reference element: shape functions ``N(ξ)`` and a default quadrature degree.
 
-    ``shape_fn`` maps ξ (dim,) to N (n_nodes,); gradients come from ``jax.jacfwd`` of it.
+    ``shape_fn`` maps ξ (dim,) to N (n_nodes,) (traceable); :meth:`N` and :meth:`dN` give the
+    values and reference gradients at quadrature points in closed form (numpy).
     """
 
     name: str = eqx.field(static=True)
@@ -101,14 +104,28 @@ ELEMENTS: dict[str, Element] = {
 }
 
 
+def _simplex_lagrange(order: int, xi: np.ndarray, gradient: bool) -> np.ndarray:
+    """P1/P2 Lagrange basis on the reference simplex in closed form (numpy), VTK node order:
+    values (Q, n) or gradients (Q, n, dim). The same functions as the jnp ``shape_fn`` of
+    :data:`ELEMENTS` (tests compare them with ``jax.jacfwd``); numpy because evaluating those
+    eagerly compiled two XLA programs per new rule (jaxmorph/arrays.py)."""
+    Q, d = xi.shape
+    L = np.concatenate([1.0 - xi.sum(axis=1, keepdims=True), xi], axis=1)  # (Q, d+1) barycentric
+    dL = np.vstack([-np.ones((1, d)), np.eye(d)])  # (d+1, d): ∂L_a/∂ξ
+    if order == 1:
+        return np.broadcast_to(dL, (Q, d + 1, d)).copy() if gradient else L
+    edges = _TRI_EDGES if d == 2 else _TET_EDGES
+    if not gradient:
+        return np.concatenate([L * (2 * L - 1)] + [4 * L[:, [i]] * L[:, [j]] for i, j in edges], axis=1)
+    vert = (4 * L - 1)[:, :, None] * dL[None]  # (Q, d+1, d)
+    mid = [4 * (L[:, j, None] * dL[i] + L[:, i, None] * dL[j]) for i, j in edges]
+    return np.concatenate([vert, np.stack(mid, axis=1)], axis=1)
+
+
 @functools.lru_cache(maxsize=256)
 def _evaluate(name: str, gradient: bool, xi_bytes: bytes, shape: tuple) -> np.ndarray:
-    # Cached: every mesh asks for the same few quadrature rules, and op-by-op JAX evaluation
-    # costs about a second per new shape.
-    fn = ELEMENTS[name].shape_fn
-    xi = jnp.asarray(np.frombuffer(xi_bytes, dtype=np.float64).reshape(shape))
-    f = jax.vmap(jax.jacfwd(fn) if gradient else fn)
-    return np.asarray(jax.jit(f)(xi))
+    xi = np.frombuffer(xi_bytes, dtype=np.float64).reshape(shape)
+    return _simplex_lagrange(ELEMENTS[name].order, xi, gradient)
 
 
 def get_element(cell_type: str) -> Element:

@@ -6,11 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import broadcast_device, device_array
+
 
 def cartesian_frames(n_cells: int, n_quad: int, rotation=None) -> Float[Array, "E Q 3 3"]:
     """The global axes (or one fixed rotation ``rotation`` (3,3)) at every point."""
-    R = jnp.eye(3) if rotation is None else jnp.asarray(rotation, dtype=jnp.float64)
-    return jnp.broadcast_to(R, (n_cells, n_quad, 3, 3))
+    R = np.eye(3) if rotation is None else rotation
+    return broadcast_device(R, (n_cells, n_quad, 3, 3))
 
 
 def cylindrical_frames(xq: Float[np.ndarray, "E Q dim"], origin=(0.0, 0.0, 0.0),
@@ -35,4 +37,4 @@ def cylindrical_frames(xq: Float[np.ndarray, "E Q dim"], origin=(0.0, 0.0, 0.0),
     fallback /= np.linalg.norm(fallback)
     eR = np.where(nr > 1e-14, r / np.where(nr > 1e-14, nr, 1.0), fallback)
     eh = np.cross(ez, eR)
-    return jnp.asarray(np.stack([eR, eh, np.broadcast_to(ez, eR.shape)], axis=-1))
+    return device_array(np.stack([eR, eh, np.broadcast_to(ez, eR.shape)], axis=-1))

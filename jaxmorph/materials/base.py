@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import broadcast_device, is_traced
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import ParameterError
 
@@ -45,8 +46,9 @@ def lame_from_E_nu(E, nu):
     """(μ, Λ) from Young's modulus E and Poisson's ratio ν (3D / plane strain)."""
     check_positive("Young's modulus E", E)
     check_poisson(nu)
-    E = jnp.asarray(E, dtype=jnp.float64)
-    nu = jnp.asarray(nu, dtype=jnp.float64)
+    xp = jnp if is_traced(E, nu) else np  # numpy for concrete values: no XLA program (jaxmorph/arrays.py)
+    E = xp.asarray(E, dtype=np.float64)
+    nu = xp.asarray(nu, dtype=np.float64)
     return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
 
 
@@ -105,11 +107,11 @@ def per_cell(material: Material, n_cells: int) -> Material:
     """Every material parameter as one value per cell, (n_cells,); a scalar, (1,) or (E,) array
     is accepted, any other shape raises ParameterError."""
     def one(path, p):
-        a = jnp.asarray(p, dtype=jnp.float64)
-        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] not in (1, n_cells)):
+        shape = np.shape(p)
+        if len(shape) > 1 or (len(shape) == 1 and shape[0] not in (1, n_cells)):
             name = jax.tree_util.keystr(path).lstrip(".")
-            raise ParameterError(f"material parameter {name!r} has shape {a.shape}: give one value or one per "
+            raise ParameterError(f"material parameter {name!r} has shape {shape}: give one value or one per "
                                  f"cell ({n_cells},)")
-        return jnp.broadcast_to(a, (n_cells,))
+        return broadcast_device(p, (n_cells,))
 
     return jax.tree_util.tree_map_with_path(one, material)

@@ -7,8 +7,10 @@ an element instead of producing NaN.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import is_traced
 from jaxmorph.elements.linalg3 import inv3
 from jaxmorph.materials.base import (
     Hyperelastic,
@@ -42,8 +44,8 @@ class NeoHookean(Hyperelastic):
 
     def __check_init__(self):
         check_positive("shear modulus μ", self.mu)
-        if is_concrete(self.lmbda):
-            check_positive("bulk-like modulus Λ + 2μ/3", jnp.asarray(self.lmbda) + 2 * jnp.asarray(self.mu) / 3)
+        if is_concrete(self.lmbda) and is_concrete(self.mu):
+            check_positive("bulk-like modulus Λ + 2μ/3", np.asarray(self.lmbda) + 2 * np.asarray(self.mu) / 3)
 
     @classmethod
     def from_E_nu(cls, E, nu) -> "NeoHookean":
@@ -77,7 +79,8 @@ class NearlyIncompressibleNeoHookean(Hyperelastic):
     def from_E_nu(cls, E, nu) -> "NearlyIncompressibleNeoHookean":
         check_positive("Young's modulus E", E)
         check_poisson(nu)
-        E, nu = jnp.asarray(E, jnp.float64), jnp.asarray(nu, jnp.float64)
+        xp = jnp if is_traced(E, nu) else np
+        E, nu = xp.asarray(E, np.float64), xp.asarray(nu, np.float64)
         return cls(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu)))
 
     def energy(self, A):
@@ -103,7 +106,7 @@ class MooneyRivlin(Hyperelastic):
 
     def __check_init__(self):
         if is_concrete(self.c1) and is_concrete(self.c2):
-            check_positive("Mooney-Rivlin shear modulus C1 + C2", jnp.asarray(self.c1) + jnp.asarray(self.c2))
+            check_positive("Mooney-Rivlin shear modulus C1 + C2", np.asarray(self.c1) + np.asarray(self.c2))
         check_positive("bulk modulus κ", self.kappa)
 
     def energy(self, A):

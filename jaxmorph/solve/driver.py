@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.arrays import device_array
 from jaxmorph.errors import ConvergenceError
 from jaxmorph.solve.continuation import OUTCOME_TEXT, REACHED, Continuation, Start, walk
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions
@@ -104,7 +105,7 @@ def solve(problem, start: Start | None = None, opts: NewtonOptions = NewtonOptio
                                 seconds=marks[-1] - marks[-2], phase="warm" if phase == 0 else "cold"))
 
     with progress_sink(sink) as token:
-        out, u_full = _solve_jit(problem, start, opts, policy, jnp.asarray(token))
+        out, u_full = _solve_jit(problem, start, opts, policy, device_array(token))
         out = jax.device_get(out)
         u_full = np.asarray(u_full)
     toc = time.perf_counter()
