@@ -207,8 +207,13 @@ class ElementProblem(EnergyProblem):
         B = max(256, batch_entries // kd2)
         nb = E // B if E > B else 0
         if nb:
-            head = jax.tree_util.tree_map(lambda x: x[:nb * B].reshape(nb, B, *x.shape[1:]), (xs, self.scatter))
-            data, _ = jax.lax.scan(lambda c, z: (add(c, *z), None), data, head)
+            # dynamic slices of the full arrays, not a reshape into (nb, B, ...): that copy of the
+            # scatter index alone was 44 MB of the 45,000-DOF cube's 216 MB of XLA temporaries
+            def body(i, data):
+                z = jax.tree_util.tree_map(lambda x: jax.lax.dynamic_slice_in_dim(x, i * B, B), (xs, self.scatter))
+                return add(data, *z)
+
+            data = jax.lax.fori_loop(0, nb, body, data)
         if nb * B < E:
             tail = jax.tree_util.tree_map(lambda x: x[nb * B:], (xs, self.scatter))
             data = add(data, *tail)
