@@ -1,6 +1,11 @@
 """jaxmorph against FEniCSx on the same meshes, problems and tolerance, run back to back.
 
-    python benchmarks/compare_fenicsx.py [--sizes 'cube=10,24;beam=4,8']
+    python benchmarks/compare_fenicsx.py [--sizes 'cube=10,24;beam=4,8'] [--merge]
+
+Each jaxmorph configuration runs twice: with no compilation cache (compile time and XLA's
+compilation memory in the peak: the first run of a new mesh size) and again from a compilation
+cache that a first process has filled (what a user's later runs and every sweep worker get; the
+FEniCSx peer likewise reuses the forms FFCx compiled in an earlier run). Both are in each row.
 
 For each case the jaxmorph mesh is exported to npz, solved by ``peer_fenicsx.py`` (Debian's
 python3-dolfinx; skipped when absent) and by ``bench_solve.py --one`` (each in its own process,
@@ -11,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -20,6 +26,12 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+
+
+def _run_jaxmorph(cmd, env) -> dict:
+    """One ``bench_solve.py --one`` process; its last stdout line is the JSON record."""
+    res = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, **env))
+    return json.loads(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else {"error": res.stderr[-2000:]}
 
 
 def main():
@@ -60,13 +72,19 @@ def main():
                         max_nodal_error=raw.get("max_nodal_error"), tip=raw.get("tip"),
                         load_average=raw.get("loadavg_before_solve"))
             for steps, pred in configs:
-                res = subprocess.run([sys.executable, str(HERE / "bench_solve.py"), "--one", prob, str(n), "tet4",
-                                      "--steps", str(steps)] + (["--predictor"] if pred else []),
-                                     capture_output=True, text=True)
-                jm = json.loads(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else {"error": res.stderr[-2000:]}
+                cmd = [sys.executable, str(HERE / "bench_solve.py"), "--one", prob, str(n), "tet4",
+                       "--steps", str(steps)] + (["--predictor"] if pred else [])
+                jm = _run_jaxmorph(cmd, {"JAXMORPH_CACHE_DIR": "off"})
+                cache = tmp / f"cache-{prob}{n}-{steps}{pred}"
+                _run_jaxmorph(cmd, {"JAXMORPH_CACHE_DIR": str(cache)})  # fills the cache
+                jm_cached = _run_jaxmorph(cmd, {"JAXMORPH_CACHE_DIR": str(cache)})
                 row = dict(problem=prob, n=n, dofs=mesh.n_points * 3, jaxmorph_steps=steps, jaxmorph_predictor=pred,
-                           jaxmorph=jm,
+                           jaxmorph=jm, jaxmorph_cached=jm_cached,
                            fenicsx=peer)
+                if "peak_rss_mib" in jm_cached and peer.get("peak_rss_mib"):
+                    row["ratio_peak_rss_cached"] = jm_cached["peak_rss_mib"] / peer["peak_rss_mib"]
+                if "solve_s" in jm_cached and peer.get("solve_s"):
+                    row["ratio_solve_s_cached"] = jm_cached["solve_s"] / peer["solve_s"]
                 if "solve_s" in jm and peer.get("solve_s"):
                     row["ratio_solve_s"] = jm["solve_s"] / peer["solve_s"]
                     row["ratio_iterations"] = jm["newton_iterations"] / peer["newton_iterations"]

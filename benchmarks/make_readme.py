@@ -47,15 +47,20 @@ def main():
         rows = []
         for r in d["rows"]:
             jm, fx = r.get("jaxmorph", {}), r.get("fenicsx", {})
+            jc = r.get("jaxmorph_cached", {})
             cfg = f"{r['jaxmorph_steps']}{' + predictor' if r.get('jaxmorph_predictor') else ''}"
             rows.append([r["problem"], r["dofs"], cfg, jm.get("newton_iterations"), jm.get("solve_s"),
-                         jm.get("compile_s"), jm.get("peak_rss_mib"), fx.get("newton_iterations"), fx.get("solve_s"),
+                         jm.get("compile_s"), jm.get("peak_rss_mib"), jc.get("solve_s"), jc.get("compile_s"),
+                         jc.get("peak_rss_mib"), fx.get("newton_iterations"), fx.get("solve_s"),
                          fx.get("peak_rss_mib"), r.get("ratio_solve_s"), r.get("ratio_s_per_iteration"),
-                         r.get("ratio_peak_rss")])
-        parts.append("### jaxmorph vs FEniCSx (same meshes, energy, tolerance; run back to back)\n\n" + table(
+                         r.get("ratio_peak_rss"), r.get("ratio_peak_rss_cached")])
+        parts.append("### jaxmorph vs FEniCSx (same meshes, energy, tolerance; run back to back)\n\n"
+                     "jm: no compilation cache (compile included in the peak); jm cached: the same run again from a "
+                     "filled compilation cache.\n\n" + table(
             ["problem", "DOFs", "jm continuation", "jm Newton its", "jm solve s", "jm compile s", "jm peak MiB",
+             "jm cached solve s", "jm cached load s", "jm cached peak MiB",
              "FEniCSx its", "FEniCSx solve s", "FEniCSx peak MiB", "solve ratio", "s/iteration ratio",
-             "memory ratio"], rows) + "\n\n" + env_line(d))
+             "memory ratio", "memory ratio (cached)"], rows) + "\n\n" + env_line(d))
     d = load("solve.json")
     if d:
         rows = [[r["problem"], r.get("dofs"), r.get("free_dofs"), r.get("solver"), r.get("newton_iterations"),
