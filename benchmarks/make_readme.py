@@ -56,9 +56,10 @@ def main():
                          r.get("ratio_peak_rss"), r.get("ratio_peak_rss_cached")])
         parts.append("### jaxmorph vs FEniCSx (same meshes, energy, tolerance; run back to back)\n\n"
                      "jm: no compilation cache (compile included in the peak); jm cached: the same run again from a "
-                     "filled compilation cache.\n\n" + table(
+                     "filled compilation cache. \"compile s\" / \"1st-solve extra s\": the first solve's time minus "
+                     "the second's (compilation or loading, and the sparse solver's symbolic analysis).\n\n" + table(
             ["problem", "DOFs", "jm continuation", "jm Newton its", "jm solve s", "jm compile s", "jm peak MiB",
-             "jm cached solve s", "jm cached load s", "jm cached peak MiB",
+             "jm cached solve s", "jm cached 1st-solve extra s", "jm cached peak MiB",
              "FEniCSx its", "FEniCSx solve s", "FEniCSx peak MiB", "solve ratio", "s/iteration ratio",
              "memory ratio", "memory ratio (cached)"], rows) + "\n\n" + env_line(d))
     d = load("solve.json")
