@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.arrays import device_array
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.solid import point_deformation_gradients
 
@@ -60,7 +61,7 @@ def solution_fields(problem, u_full) -> dict[str, np.ndarray]:
     Returns ``cauchy_stress`` (E, 9) (row-major flattened 3×3), ``principal_stress`` (E, 3)
     sorted descending, ``first_principal_stress`` (E,), ``J`` = det F (E,), ``det_G`` (E,).
     """
-    sig, J, dG = (np.asarray(a) for a in _cell_means_jit(problem, jnp.asarray(u_full)))
+    sig, J, dG = (np.asarray(a) for a in _cell_means_jit(problem, device_array(u_full)))
     sig = 0.5 * (sig + np.swapaxes(sig, 1, 2))
     principal = np.linalg.eigvalsh(sig)[:, ::-1]
     return dict(cauchy_stress=sig.reshape(-1, 9), principal_stress=principal,

@@ -108,7 +108,7 @@ class SolidProblem(ElementProblem):
         return per_cell(material, self.cells.shape[0])
 
     def _stretch_field(self, stretches):
-        return jnp.asarray(stretches, jnp.float64)
+        return device_array(stretches, np.float64)
 
     # -- energy -----------------------------------------------------------------------------
     def _element_args(self, u_full, t):

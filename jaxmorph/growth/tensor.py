@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import device_array, is_traced
 from jaxmorph.errors import ParameterError
 from jaxmorph.materials.base import is_concrete
 
@@ -73,15 +74,23 @@ def stretches_by_region(mesh, n_quad: int, values: Mapping[str, Sequence[float]]
     ``values`` maps a region name to (λ1, λ2, λ3) (any array-like, may be traced, so that the
     result is differentiable with respect to them). Unknown region names raise RegionError.
     """
-    out = jnp.broadcast_to(jnp.asarray(default, dtype=jnp.float64), (mesh.n_cells, n_quad, 3))
+    # numpy unless a value is traced (a fit differentiates through it): no XLA program per call
+    traced = is_traced(default, list(values.values()))
+    xp = jnp if traced else np
+    out = xp.broadcast_to(xp.asarray(default, dtype=np.float64), (mesh.n_cells, n_quad, 3))
+    out = out if traced else out.copy()
     for name, lam in values.items():
         cells = mesh.region(name)
-        lam = jnp.asarray(lam, dtype=jnp.float64)
+        lam = xp.asarray(lam, dtype=np.float64)
         if is_concrete(lam):
             a = np.asarray(lam)
             if a.shape[-1:] != (3,):
                 raise ParameterError(f"region {name!r}: need three stretch ratios, got shape {a.shape}")
             if not np.all(np.isfinite(a)) or not np.all(a > 0):
                 raise ParameterError(f"region {name!r}: stretch ratios must be finite and > 0, got {a.tolist()}")
-        out = out.at[cells].set(lam)
+        if traced:
+            out = out.at[cells].set(lam)
+        else:
+            out[cells] = lam
+    out = out if traced else device_array(out)
     return out

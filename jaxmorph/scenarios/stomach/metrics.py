@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.arrays import device_array
 from jaxmorph.elements import element_geometry
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import MeshError
@@ -128,7 +129,7 @@ class BendingMetrics(eqx.Module):
     # -- centreline ------------------------------------------------------------------------
     def centreline(self, x):
         """(K, 2) centreline points in (lateral, axial) coordinates."""
-        x = jnp.asarray(x)
+        x = device_array(x)
         P = jnp.einsum("km,kmd->kd", self.cl_w, x[self.cl_idx])
         return jnp.stack([P[:, self.lateral], P[:, self.axial]], axis=1)
 
@@ -148,14 +149,14 @@ class BendingMetrics(eqx.Module):
         known, else the fitted centreline's turning angle."""
         if self.face0.shape[0] == 0:
             return self.turning_angle(x)
-        x = jnp.asarray(x)
+        x = device_array(x)
         pick = lambda idx: jnp.stack([x[idx, self.lateral], x[idx, self.axial]], axis=1)
         return face_tilt(pick(self.face1)) - face_tilt(pick(self.face0))
 
     # -- walls -----------------------------------------------------------------------------
     def widths(self, x):
         """Wall widths (length unit), dict name -> scalar (mean over the material lines)."""
-        x = jnp.asarray(x)
+        x = device_array(x)
         w = jnp.linalg.norm(x[self.wall_outer] - x[self.wall_inner], axis=-1).mean(axis=1)
         return {name: w[i] for i, name in enumerate(self.wall_names)}
 
@@ -167,7 +168,7 @@ class BendingMetrics(eqx.Module):
     def wall_curvatures(self, x):
         """Curvature (1/length) of each measured wall arc, positive = convex outward (the wall
         bulges away from the lumen), dict name -> scalar."""
-        x = jnp.asarray(x)
+        x = device_array(x)
         out = {}
         for i, name in enumerate(self.arc_names):
             P = jnp.stack([x[self.arc_idx[i], self.lateral], x[self.arc_idx[i], self.axial]], axis=1)
@@ -177,7 +178,7 @@ class BendingMetrics(eqx.Module):
     # -- volumes ---------------------------------------------------------------------------
     def volumes(self, x):
         """Deformed volume (area in 2D) of each region (``region_names`` order) and the total."""
-        x = jnp.asarray(x)
+        x = device_array(x)
         F = jnp.einsum("ead,eqak->eqdk", x[self.cells], self.dNdX)
         dv = jnp.sum(self.wdet * det3(F), axis=1)  # (E,)
         return self.region_w @ dv, jnp.sum(dv)
@@ -204,14 +205,14 @@ class BendingMetrics(eqx.Module):
 
     def evaluate(self, x, problem=None) -> dict:
         """All metrics as Python floats (angles in degrees), computed by one compiled function."""
-        m = jax.tree.map(float, _all_metrics_jit(self, jnp.asarray(x)))
+        m = jax.tree.map(float, _all_metrics_jit(self, device_array(x)))
         out = dict(bending_angle_deg=float(np.degrees(m["bending_angle"])),
                    turning_angle_deg=float(np.degrees(m["turning_angle"])),
                    curvature=m["curvature"], deflection=m["deflection"], centreline_length=m["centreline_length"],
                    widths=m["widths"], width_ratios=m["width_ratios"], volume_ratio=m["volume_ratio"],
                    region_volume_ratios=m["region_volume_ratios"], wall_curvatures=m["wall_curvatures"])
         if problem is not None:
-            out["max_principal_stress"] = float(_max_principal_jit(problem, jnp.asarray(x)))
+            out["max_principal_stress"] = float(_max_principal_jit(problem, device_array(x)))
         return out
 
 
@@ -224,8 +225,8 @@ def _volume_parts(mesh: Mesh, regions: Sequence[str]):
     W = np.zeros((len(regions), mesh.n_cells))
     for i, r in enumerate(regions):
         W[i, mesh.region(r)] = 1.0
-    return dict(cells=jnp.asarray(mesh.cells), dNdX=jnp.asarray(geo.dNdX), wdet=jnp.asarray(geo.wdet),
-                region_w=jnp.asarray(W), region_names=tuple(regions))
+    return dict(cells=device_array(mesh.cells), dNdX=device_array(geo.dNdX), wdet=device_array(geo.wdet),
+                region_w=device_array(W), region_names=tuple(regions))
 
 
 def _nearest(points, target, tol, what):
@@ -307,10 +308,10 @@ def tube_metrics(mesh: Mesh, radii: Sequence[float], layer_names: Sequence[str],
     if len(layer_names) > 1:
         ratios += (("wall", "wall_left", "wall_right"),)
     vol = _volume_parts(mesh, list(mesh.regions) if regions is None else regions)
-    return BendingMetrics(cl_idx=jnp.asarray(cl_idx), cl_w=jnp.asarray(cl_w), face0=jnp.asarray(face0),
-                          face1=jnp.asarray(face1), wall_inner=jnp.asarray(inner), wall_outer=jnp.asarray(outer),
+    return BendingMetrics(cl_idx=device_array(cl_idx), cl_w=device_array(cl_w), face0=device_array(face0),
+                          face1=device_array(face1), wall_inner=device_array(inner), wall_outer=device_array(outer),
                           lateral=lateral, axial=axis, wall_names=tuple(names), ratio_pairs=ratios,
-                          arc_idx=jnp.zeros((0, 3), jnp.int64), arc_sign=jnp.zeros(0), **vol)
+                          arc_idx=device_array(np.zeros((0, 3), np.int64)), arc_sign=device_array(np.zeros(0)), **vol)
 
 
 def section_metrics(mesh: Mesh, midline_pairs: np.ndarray, walls: Mapping[str, tuple[int, int]],
