@@ -264,6 +264,19 @@ def test_cylinder_pushed_through_itself():
         assert shell_self_intersection(p, _state(p, _push(2.5)), subdivide=3, warn=False).intersects
 
 
+def test_shell_problem_self_intersections_counts_what_the_check_finds():
+    """ShellProblem.self_intersections (what solve() warns on; numpy, from the full nodal
+    deviations) against shell_self_intersection (from the free unknowns through the problem's own
+    surface maps): the same pair counts, 0 for the reference and the dented cylinder."""
+    p = shell_problem(cylinder(1.0, 1.0, 24, 3, 0.1), MAT)
+    for d, through in ((0.0, False), (1.5, False), (2.5, True)):
+        u = _state(p, _push(d)) if d else np.zeros(p.n_free)
+        r = shell_self_intersection(p, u, warn=False)
+        n = p.self_intersections(np.asarray(p.full_displacement(jnp.asarray(u))))
+        assert n == sum(v for k, v in r.n_pairs.items() if k != "mirror")
+        assert (n > 0) == through
+
+
 def test_apical_surfaces_pushed_past_each_other_across_lumen():
     # flattened tube: apical surfaces at y ≈ ±0.25 across the lumen, basal at ±0.35
     p = shell_problem(cylinder((1.0, 0.3), 1.0, 48, 3, 0.1), MAT)

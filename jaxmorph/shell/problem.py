@@ -199,10 +199,24 @@ class ShellProblem(ElementProblem):
         return (jnp.concatenate([C, Cv]), jnp.concatenate([self.weights * detJ, wv]), jnp.concatenate([b, S]))
 
     def self_intersections(self, u_full) -> int:
-        """0: :func:`~jaxmorph.solve.solve` does not test shells. Their surfaces are tested by
-        :func:`jaxmorph.mesh.intersection.shell_self_intersection`, which the lung study runs on the
-        reference body before the solve and on the deformed one after."""
-        return 0
+        """Intersecting triangle pairs of the deformed apical and basal surfaces (apical–apical,
+        basal–basal, apical–basal; :func:`~jaxmorph.mesh.intersection.surfaces_self_intersection`,
+        each P2 cell split in 4), for the nodal deviations ``u_full`` that
+        :func:`~jaxmorph.solve.solve` passes (N, (p+1)·3). :func:`~jaxmorph.solve.solve` warns
+        when it is not 0. Symmetry planes are not known here: a half model that passes through its
+        mirror image is caught by :func:`~jaxmorph.mesh.intersection.shell_self_intersection` with
+        ``mirror_planes`` (the lung study runs that)."""
+        from jaxmorph.mesh.intersection import surfaces_self_intersection
+
+        X, n, H = (np.asarray(a, np.float64) for a in (self.points, self.normals, self.thickness))
+        # the reference unknowns, as reference_state builds them: u^0 = X, u^1 = H/2 n, u^k = 0
+        U = np.zeros((self.n_points, self.order + 1, 3))
+        U[:, 0], U[:, 1] = X, 0.5 * H[:, None] * n
+        U += np.asarray(u_full, np.float64).reshape(U.shape)
+        surf = lambda z: np.einsum("k,nki->ni", z ** np.arange(self.order + 1.0), U)
+        ref = (X - 0.5 * H[:, None] * n, X + 0.5 * H[:, None] * n)
+        rep = surfaces_self_intersection(surf(-1.0), surf(1.0), np.asarray(self.cells), reference=ref, warn=False)
+        return int(sum(rep.n_pairs.values()))
 
     def energy_scale(self):
         """μ̄ × reference volume."""
