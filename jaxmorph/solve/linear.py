@@ -180,7 +180,8 @@ def available_backends() -> list[str]:
 #: ("Large meshes"): AMG peaks lower at every size (2.0 vs 3.3 GiB at 118k DOFs; 5.8 GiB at
 #: 499k, where Pardiso passed 12 GiB and was killed) but is 3.5–5x slower up to 118k; Pardiso's
 #: time per iteration grows as ~n^1.7, AMG's as ~n. At 250k Pardiso would peak near twice
-#: AMG's memory at ~1.5-2x its speed: on a shared 24 GB machine the memory decides.
+#: AMG's memory at ~1.5-2x its speed: on a shared 24 GB machine the memory decides. Re-measured
+#: with float32 Pardiso factors at 292k DOFs: Pardiso 245 s / 5.5 GiB, AMG 309 s / 3.0 GiB.
 AMG_MIN_DOFS = 250_000
 
 
