@@ -7,6 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import device_array, is_traced
+
 __all__ = ["blend_isotropic", "pole_weight", "stretch_array", "frame_array"]
 
 
@@ -30,17 +32,20 @@ def pole_weight(points, pole, thickness) -> np.ndarray:
 
 def stretch_array(stretches, E: int, Q: int, T: int) -> Float[Array, "E P 3"]:
     """Stretch ratios (3,), (E, 3), (E, Q, 3), (E, P, 3) or (E, Q, T, 3) as (E, P = Q·T, 3)."""
-    s = jnp.asarray(stretches, jnp.float64)
+    xp = jnp if is_traced(stretches) else np  # numpy for concrete values: no XLA program
+    s = xp.asarray(stretches, np.float64)
     if s.ndim == 1:
-        s = jnp.broadcast_to(s, (E, Q, T, 3))
+        s = xp.broadcast_to(s, (E, Q, T, 3))
     elif s.ndim == 2:  # (E, 3) per cell
-        s = jnp.broadcast_to(s[:, None, None, :], (E, Q, T, 3))
+        s = xp.broadcast_to(s[:, None, None, :], (E, Q, T, 3))
     elif s.ndim == 3:
         if s.shape[1] == Q * T and T > 1:  # (E, P, 3)
             s = s.reshape(E, Q, T, 3)
         else:  # (E, Q, 3): constant through the thickness
-            s = jnp.broadcast_to(s[:, :, None, :], (E, Q, T, 3))
-    s = jnp.broadcast_to(s, (E, Q, T, 3))
+            s = xp.broadcast_to(s[:, :, None, :], (E, Q, T, 3))
+    s = xp.broadcast_to(s, (E, Q, T, 3))
+    if xp is np:
+        return device_array(np.ascontiguousarray(s.reshape(E, Q * T, 3)))
     return s.reshape(E, Q * T, 3)
 
 

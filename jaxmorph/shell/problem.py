@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import device_array, is_traced
 from jaxmorph.elements.linalg3 import det3, inv3
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.growth import Growth
@@ -61,7 +62,11 @@ def _layer_materials(material, n_cells: int, layer_of_point: np.ndarray) -> Mate
         raise ParameterError(f"{len(mats)} materials for {n_layers} layers")
     if len({type(m) for m in mats}) != 1:
         raise ParameterError("layer materials must be of one class (e.g. all NeoHookean)")
-    stack = lambda *leaves: jnp.stack(leaves, axis=-1)[:, layer_of_point]  # (E, L) -> (E, P)
+    def stack(*leaves):  # (E, L) -> (E, P); numpy unless traced (no XLA program: jaxmorph/arrays.py)
+        if is_traced(leaves):
+            return jnp.stack(leaves, axis=-1)[:, layer_of_point]
+        return device_array(np.stack([np.asarray(v) for v in leaves], axis=-1)[:, layer_of_point])
+
     return jax.tree.map(stack, *(per_cell(m, n_cells) for m in mats))
 
 
@@ -265,7 +270,7 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
     quad = shell_quadrature(order, plane, layers, n_gauss)
     E, Q, T = mesh.n_cells, quad.n_plane, quad.n_thick
     P = Q * T
-    pts, nrm, H = (jnp.asarray(mesh.points), jnp.asarray(mesh.normals), jnp.asarray(mesh.thickness))
+    pts, nrm, H = (device_array(mesh.points), device_array(mesh.normals), device_array(mesh.thickness))
 
     # reference geometry at every point (numpy, once)
     cells = np.asarray(mesh.cells)
@@ -294,10 +299,10 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
     else:
         frames = frame_array(frames, E, Q, T)
     if stretches is None:
-        stretches = jnp.ones(3)
+        stretches = np.ones(3)
     elif callable(stretches):
         stretches = stretches(Xq, quad.zeta, quad.layer)
-    growth = Growth(frames=jnp.asarray(frames), stretches=stretch_array(stretches, E, Q, T))
+    growth = Growth(frames=device_array(frames), stretches=stretch_array(stretches, E, Q, T))
 
     layer_of_point = np.tile(quad.layer, Q)
     mat = _layer_materials(material, E, layer_of_point)
@@ -311,12 +316,12 @@ def shell_problem(mesh: ShellMesh, material, bcs=(), loads=(), order: int | None
     load = load_vector(mesh, loads, quad, order)
     follower, follower_S = follower_table(loads, quad, order)
 
-    return ShellProblem(points=pts, normals=nrm, thickness=H, cells=jnp.asarray(mesh.cells),
-                        N=jnp.asarray(quad.N), dN=jnp.asarray(quad.dN), zeta=jnp.asarray(quad.zeta),
-                        D=jnp.asarray(quad.D), weights=jnp.asarray(quad.weights), material=mat, growth=growth,
-                        load=jnp.asarray(load), follower=jnp.asarray(follower) if follower.size else None,
-                        w_plane=jnp.asarray(quad.w_plane),
-                        follower_S=jnp.asarray(follower_S) if follower.size else None, free=jnp.asarray(cons.free), fixed=jnp.asarray(cons.fixed),
-                        fixed_values=jnp.asarray(cons.fixed_values), scatter=jnp.asarray(scatter),
-                        volume=jnp.asarray(volume), area=jnp.asarray(area), layer=quad.layer, pattern=pattern,
+    return ShellProblem(points=pts, normals=nrm, thickness=H, cells=device_array(mesh.cells),
+                        N=device_array(quad.N), dN=device_array(quad.dN), zeta=device_array(quad.zeta),
+                        D=device_array(quad.D), weights=device_array(quad.weights), material=mat, growth=growth,
+                        load=device_array(load), follower=device_array(follower) if follower.size else None,
+                        w_plane=device_array(quad.w_plane),
+                        follower_S=device_array(follower_S) if follower.size else None, free=device_array(cons.free), fixed=device_array(cons.fixed),
+                        fixed_values=device_array(cons.fixed_values), scatter=device_array(scatter),
+                        volume=device_array(volume), area=device_array(area), layer=quad.layer, pattern=pattern,
                         order=int(order), n_points=mesh.n_points)

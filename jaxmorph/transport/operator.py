@@ -14,6 +14,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.arrays import device_array
 from jaxmorph.constraints import Dirichlet
 from jaxmorph.errors import ParameterError
 from jaxmorph.mesh import Mesh
@@ -71,24 +72,30 @@ class DiffusionOperator(eqx.Module):
 
     def solve(self, D, k=None, g=None):
         """Nodal concentration c (N,) for per-cell ``D`` (E,), Neumann fluxes ``k`` (one per
-        Neumann set) and Dirichlet values ``g`` (one per Dirichlet node); None: zeros."""
-        D = jnp.asarray(D, jnp.float64)
-        nD = self.dirichlet_nodes.shape[0]
-        g = jnp.zeros(nD) if g is None else jnp.broadcast_to(jnp.asarray(g, jnp.float64), (nD,))
-        f = self.load(k)
-        c_d = jnp.zeros(self.n_points).at[self.dirichlet_nodes].set(g)
-        rhs = (f - self.matvec(D, c_d))[self.free]
-
-        # the engine's one linear-solve path: factors held on the operator's pattern, reused by
-        # the transposed (adjoint) solve; derivatives in D through dx = −K⁻¹ dK x
-        x = symmetric_solve(self.pattern, "auto", self.values(D), rhs)
-        x = eqx.error_if(x, ~jnp.all(jnp.isfinite(x)), "diffusion: the stiffness could not be solved; is every "
-                                                         "connected part of the mesh touching a Dirichlet boundary?")
-        return c_d.at[self.free].set(x)
+        Neumann set) and Dirichlet values ``g`` (one per Dirichlet node); None: zeros. One
+        compiled program (not ~20 op-by-op ones when called outside jit)."""
+        as_array = lambda v: None if v is None else device_array(v, np.float64)
+        return _diffusion_solve(self, as_array(D), as_array(k), as_array(g))
 
     def reaction(self, D, c, k=None):
         """``K(D) c − f`` (N,): the consistent boundary flux at the Dirichlet nodes."""
         return self.matvec(jnp.asarray(D, jnp.float64), c) - self.load(k)
+
+
+@eqx.filter_jit
+def _diffusion_solve(op: DiffusionOperator, D, k, g):
+    nD = op.dirichlet_nodes.shape[0]
+    g = jnp.zeros(nD) if g is None else jnp.broadcast_to(g, (nD,))
+    f = op.load(k)
+    c_d = jnp.zeros(op.n_points).at[op.dirichlet_nodes].set(g)
+    rhs = (f - op.matvec(D, c_d))[op.free]
+
+    # the engine's one linear-solve path: factors held on the operator's pattern, reused by
+    # the transposed (adjoint) solve; derivatives in D through dx = −K⁻¹ dK x
+    x = symmetric_solve(op.pattern, "auto", op.values(D), rhs)
+    x = eqx.error_if(x, ~jnp.all(jnp.isfinite(x)), "diffusion: the stiffness could not be solved; is every "
+                                                     "connected part of the mesh touching a Dirichlet boundary?")
+    return c_d.at[op.free].set(x)
 
 
 def diffusion_operator(mesh: Mesh, dirichlet_sets: Sequence, neumann_sets: Sequence[str] = (),
@@ -103,7 +110,7 @@ def diffusion_operator(mesh: Mesh, dirichlet_sets: Sequence, neumann_sets: Seque
     loads = np.stack([neumann_load(mesh, {s: 1.0}) for s in neumann_sets]) if len(neumann_sets) \
         else np.zeros((0, mesh.n_points))
     pattern, scatter = reduced_pattern(np.asarray(mesh.cells), 1, free, mesh.n_points)
-    return DiffusionOperator(Ke=jnp.asarray(element_stiffness(mesh, degree)), cells=jnp.asarray(mesh.cells),
-                             loads=jnp.asarray(loads), free=jnp.asarray(free), dirichlet_nodes=jnp.asarray(nodes),
-                             scatter=jnp.asarray(scatter), pattern=pattern, neumann_sets=tuple(neumann_sets),
+    return DiffusionOperator(Ke=device_array(element_stiffness(mesh, degree)), cells=device_array(mesh.cells),
+                             loads=device_array(loads), free=device_array(free), dirichlet_nodes=device_array(nodes),
+                             scatter=device_array(scatter), pattern=pattern, neumann_sets=tuple(neumann_sets),
                              n_points=mesh.n_points)
