@@ -38,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 from jaxtyping import Array, Float
 
+from jaxmorph.arrays import broadcast_device, device_array
 from jaxmorph.errors import ParameterError
 from jaxmorph.materials import NeoHookean
 from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh,
@@ -139,11 +140,28 @@ class FluxProjection(eqx.Module):
 
 def epithelial_flux(operator: DiffusionOperator, projection: FluxProjection, D, k) -> Float[Array, " n_out"]:
     """q = −n·D∇c into the epithelium at the projection's output nodes, for a uniform (or per-cell)
-    diffusivity D and the pleural production k (a pure function of its pytree arguments)."""
-    Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (operator.cells.shape[0],))
-    kk = jnp.reshape(jnp.asarray(k, jnp.float64), (1,))
+    diffusivity D and the pleural production k (a pure function of its pytree arguments; one
+    compiled program, numbers passed as arrays so that a new value does not recompile)."""
+    return _epithelial_flux(operator, projection, device_array(D, np.float64), device_array(k, np.float64))
+
+
+@eqx.filter_jit
+def _epithelial_flux(operator, projection, D, k):
+    Dc = jnp.broadcast_to(D, (operator.cells.shape[0],))
+    kk = jnp.reshape(k, (1,))
     c = operator.solve(Dc, kk)
     return -projection(operator.reaction(Dc, c, kk))
+
+
+@eqx.filter_jit
+def _in_plane_stretch(N, cells, weight, q, beta, reference_flux):
+    qq = jnp.einsum("qa,ea->eq", N, q[cells])  # (E, Q)
+    return 1.0 + beta * qq[:, :, None] * weight[None, None, :] / reference_flux
+
+
+@eqx.filter_jit
+def _isotropic_in_plane(lam):
+    return jnp.stack([lam, lam, jnp.ones_like(lam)], axis=-1)
 
 
 def _flux_projection(mesh, name: str, out_nodes: np.ndarray) -> FluxProjection:
@@ -165,9 +183,9 @@ def _flux_projection(mesh, name: str, out_nodes: np.ndarray) -> FluxProjection:
     opos = np.where(kind == 0, pos[out_nodes], mpos[out_nodes])
     if np.any(opos < 0):
         raise ParameterError("flux projection: some output nodes are not on the facet set")
-    return FluxProjection(corners=jnp.asarray(corners), Minv=jnp.asarray(np.linalg.inv(M)),
-                          mid_nodes=jnp.asarray(mids), mid_ends=jnp.asarray(pos[ends]),
-                          out_kind=jnp.asarray(kind), out_pos=jnp.asarray(opos))
+    return FluxProjection(corners=device_array(corners), Minv=device_array(np.linalg.inv(M)),
+                          mid_nodes=device_array(mids), mid_ends=device_array(pos[ends]),
+                          out_kind=device_array(kind), out_pos=device_array(opos))
 
 
 class LungModel:
@@ -197,7 +215,7 @@ class LungModel:
         self.base_problem = shell_problem(self.shell_mesh, mat, bcs, order=self.order)
         zeta = np.asarray(self.base_problem.zeta)
         w = {"uniform": np.ones_like(zeta), "basal": 0.5 * (1 + zeta), "apical": 0.5 * (1 - zeta)}[params.profile]
-        self.weight = jnp.asarray(w)
+        self.weight = device_array(w)
 
     # -- sizes ---------------------------------------------------------------------------------
     def sizes(self) -> dict:
@@ -208,15 +226,15 @@ class LungModel:
     def theta(self, **kw) -> dict:
         """Default differentiable parameters {D, k, beta} (overridden by ``kw``)."""
         p = self.params
-        th = {"D": jnp.asarray(p.D, jnp.float64), "k": jnp.asarray(p.k, jnp.float64),
-              "beta": jnp.asarray(p.beta, jnp.float64)}
-        th.update({k: jnp.asarray(v, jnp.float64) for k, v in kw.items()})
+        th = {"D": device_array(p.D, np.float64), "k": device_array(p.k, np.float64),
+              "beta": device_array(p.beta, np.float64)}
+        th.update({k: device_array(v, np.float64) for k, v in kw.items()})
         return th
 
     # -- transport -----------------------------------------------------------------------------
     def concentration(self, D, k) -> Float[Array, " N"]:
-        Dc = jnp.broadcast_to(jnp.asarray(D, jnp.float64), (self.roi.n_cells,))
-        return self.operator.solve(Dc, jnp.reshape(jnp.asarray(k, jnp.float64), (1,)))
+        Dc = broadcast_device(D, (self.roi.n_cells,))
+        return self.operator.solve(Dc, jnp.reshape(device_array(k, np.float64), (1,)))
 
     def flux(self, D, k, operator: DiffusionOperator | None = None,
              projection: FluxProjection | None = None) -> Float[Array, " n_shell"]:
@@ -237,17 +255,16 @@ class LungModel:
     def in_plane_stretch(self, q, beta) -> Float[Array, "E Q T"]:
         """λ = 1 + β w(ζ) q / q_ref at every shell point, for the flux q (n_shell,) at the nodes."""
         prob = self.base_problem
-        qq = jnp.einsum("qa,ea->eq", prob.N, q[prob.cells])  # (E, Q)
-        return 1.0 + beta * qq[:, :, None] * self.weight[None, None, :] / self.params.reference_flux
+        return _in_plane_stretch(prob.N, prob.cells, self.weight, device_array(q, np.float64),
+                                 device_array(beta, np.float64), float(self.params.reference_flux))
 
     def stretches(self, q, beta) -> Float[Array, "E Q T 3"]:
-        lam = self.in_plane_stretch(q, beta)
-        return jnp.stack([lam, lam, jnp.ones_like(lam)], axis=-1)
+        return _isotropic_in_plane(self.in_plane_stretch(q, beta))
 
     def grown_problem(self, lam: Float[Array, "E Q T"]):
         """The shell problem with the in-plane growth stretch field ``lam``: G = diag(λ, λ, 1) in
         the reference shell frame (e.g. an accumulated stretch of several growth steps)."""
-        return self.base_problem.with_stretches(jnp.stack([lam, lam, jnp.ones_like(lam)], axis=-1))
+        return self.base_problem.with_stretches(_isotropic_in_plane(device_array(lam, np.float64)))
 
     def problem(self, theta: dict | None = None):
         th = self.theta() if theta is None else theta
