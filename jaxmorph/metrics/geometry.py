@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmorph.arrays import device_array
 from jaxmorph.elements import element_geometry
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.solid import deformation_gradient
@@ -14,12 +16,14 @@ def deformed_volume(mesh, u, degree: int = 4):
     """Volume (area in 2D) of the deformed body ∫ det F dV, integrated with a degree-4 rule
     (exact for P2 elements, whose det F is cubic). Differentiable in ``u`` (N, dim)."""
     geo = element_geometry(mesh, degree)
-    u = jnp.asarray(u).reshape(mesh.n_points, mesh.dim)
-    ue = u[jnp.asarray(mesh.cells)]
-    import jax
+    u = device_array(u, np.float64).reshape(mesh.n_points, mesh.dim)
+    return _deformed_volume(u, device_array(mesh.cells), device_array(geo.dNdX), device_array(geo.wdet))
 
-    F = jax.vmap(deformation_gradient)(ue, jnp.asarray(geo.dNdX))
-    return jnp.sum(jnp.asarray(geo.wdet) * det3(F))
+
+@jax.jit
+def _deformed_volume(u, cells, dNdX, wdet):
+    F = jax.vmap(deformation_gradient)(u[cells], dNdX)
+    return jnp.sum(wdet * det3(F))
 
 
 def fit_circle(points) -> tuple[np.ndarray, float]:

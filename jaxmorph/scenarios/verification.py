@@ -124,7 +124,7 @@ def cylinder_growth(cell_types=("tet4", "tet10"), n_radial=4, n_axial=4, nu=0.3,
         V0 = deformed_volume(mesh, np.zeros_like(r.u))
         case = f"cylinder diag(G)=(1,1,2) {ct} dofs={mesh.n_points * 3}"
         x = mesh.points + r.u
-        out += [record(case, "volume ratio", deformed_volume(mesh, r.u) / V0, 2.0),
+        out += [record(case, "volume ratio", float(deformed_volume(mesh, r.u)) / float(V0), 2.0),
                 record(case, "height", np.ptp(x[:, 2]), 4.0),
                 record(case, "max nodal error", np.abs(x - mesh.points * [1, 1, 2]).max(), 0.0)]
     return out
