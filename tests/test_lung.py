@@ -298,12 +298,17 @@ def test_tip_profile_nodes_and_the_undeformed_sphere_cap(tiny_model):
     m = tiny_model
     P = np.asarray(m.shell_mesh.params)
     X = np.asarray(m.base_problem.reference_surface(1.0))
-    for plane in ls.PLANES:
+    patch = m.geometry.cap_patch(TINY)
+    # P2 cells a side over the cap: the ring's rows up to ψ1, then the patch's grid line to the pole
+    # (along y = 0 half its long side, along x = 0 its k cells)
+    ring_rows = patch.j1 - TINY.n_tube
+    for plane, patch_cells in (("xz", patch.n_long // 2), ("yz", patch.k)):
         idx, sign, cap = ls.profile_nodes(P, m.pole, plane, m.geometry.tube_length)
         prof = ls.profile_points(X, idx, sign, plane)
         assert np.all(np.diff(prof[cap, 0]) > 0)  # ordered over the cap, −lateral to +lateral
         assert np.all(np.diff(prof[~cap, 1][: (~cap).sum() // 2]) > 0)  # up the tube, then down
-        assert idx[len(idx) // 2] == m.pole and cap.sum() == 2 * 2 * 6 + 1  # n_cap = 6 P2 cells a side
+        assert idx[len(idx) // 2] == m.pole and cap.sum() == 2 * 2 * (ring_rows + patch_cells) + 1
+        assert np.allclose(X[idx, {"xz": 1, "yz": 0}[plane]], 0.0, atol=1e-12)  # the nodes lie in the plane
     with pytest.raises(ParameterError, match="unknown plane"):
         ls.profile_nodes(P, m.pole, "xy", 0.0)
     s = ls.tip_shape(m, jnp.zeros(m.base_problem.n_free))

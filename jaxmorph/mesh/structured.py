@@ -191,7 +191,8 @@ def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | N
 
 
 def to_quadratic(mesh: Mesh, mapping: Callable | None = None,
-                 reference_points: np.ndarray | None = None, midpoint_rule: Callable | None = None) -> Mesh:
+                 reference_points: np.ndarray | None = None, midpoint_rule: Callable | None = None,
+                 cell_reference: np.ndarray | None = None) -> Mesh:
     """Promote a tri3/tet4 mesh to tri6/tet10 by adding one node per distinct edge.
 
     Shared edges get one node (deduplicated). Facet sets become line3/tri6 facets with their
@@ -208,11 +209,19 @@ def to_quadratic(mesh: Mesh, mapping: Callable | None = None,
             average of the two vertices' reference coordinates, e.g. at a pole of a polar map,
             where the pole's angle is arbitrary and the edge's midpoint should follow the other
             vertex's meridian.
+        cell_reference: (E, k, d_ref) reference coordinates of each cell's k vertices, instead of
+            ``reference_points``: for a mesh made of several charts, where a vertex has different
+            coordinates in the cells of different charts. Each edge's midpoint comes from the
+            first cell that has the edge, so neighbouring charts must agree on shared edges.
     Returns:
         The quadratic mesh; vertex numbering unchanged, midpoint nodes appended after them.
     """
     cell_ref = None
-    if mapping is not None:
+    if mapping is not None and cell_reference is not None:
+        cell_ref = np.asarray(cell_reference, dtype=np.float64)
+        if cell_ref.shape[:2] != np.asarray(mesh.cells).shape:
+            raise MeshError(f"cell_reference has shape {cell_ref.shape}, the cells {np.asarray(mesh.cells).shape}")
+    elif mapping is not None:
         ref = mesh.points if reference_points is None else np.asarray(reference_points, dtype=np.float64)
         if ref.shape[0] != mesh.n_points:
             raise MeshError(f"reference_points has {ref.shape[0]} rows, the mesh {mesh.n_points} points")

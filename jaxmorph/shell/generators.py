@@ -18,7 +18,7 @@ from jaxtyping import Float
 from jaxmorph.mesh.quality import merge_points
 from jaxmorph.shell.mesh import TRI6_EDGES, ShellMesh
 
-__all__ = ["surface_from_map", "grid_coords", "lattice_tri6", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
+__all__ = ["surface_from_map", "surface_from_params", "grid_coords", "lattice_tri6", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
            "cube_sphere"]
 
 
@@ -113,20 +113,37 @@ def surface_from_map(s1: Sequence[float], s2: Sequence[float], position: Callabl
     """
     s1 = np.asarray(s1, float)
     s2 = np.asarray(s2, float)
-    S = lattice_tri6(s1, s2, diagonal, pole)
+    # sides of the parameter rectangle: node sets from the node parameters, edges from cells
+    tol = 1e-9 * max(np.ptp(s1), np.ptp(s2), 1e-300)
+    sides = [(0, s1[0]), (0, s1[-1]), (1, s2[0]), (1, s2[-1])]
+    sets = {name: (lambda P, a=axis, v=val: np.abs(P[:, a] - v) <= tol)
+            for name, (axis, val) in zip(side_names, sides) if name is not None}
+    return surface_from_params(lattice_tri6(s1, s2, diagonal, pole), position, normal, thickness, sets, units)
+
+
+def surface_from_params(params6: Float[np.ndarray, "M 2"], position: Callable, normal: Callable, thickness=1.0,
+                        sets: dict[str, Callable] | None = None, units: str = "mm") -> ShellMesh:
+    """P2 triangulation from the parameters of the six nodes of every cell (a lattice made of
+    several charts, e.g. a polar lattice with an O-grid patch over its pole).
+
+    Args:
+        params6: (6E, 2) node parameters, cells in consecutive sixes (three vertices, then the
+            midpoints of edges 01, 12, 20); nodes at one position are merged (the first one's
+            parameters are kept), cells collapsed by the merge are dropped.
+        position: (M, 2) parameters -> (M, 3) points. normal: (M, 2) -> (M, 3) (normalised here);
+            cells are oriented by it.
+        thickness: a number, or a callable (points (N,3), params (N,2)) -> (N,).
+        sets: name -> (params (N, 2) -> bool (N,)): node sets, and the cell edges whose three
+            nodes all belong to the set as edge sets; an empty set is left out.
+    """
+    S = np.asarray(params6, float)
     points, cells, nrm, params = _merged_cells(np.asarray(position(S), float), S, lambda _, s: normal(s))
     H = thickness(points, params) if callable(thickness) else thickness
     mesh = ShellMesh.oriented(points, cells, nrm, H, units=units)
     cells = mesh.cells
-
-    # sides of the parameter rectangle: node sets from the node parameters, edges from cells
     node_sets, edge_sets = {}, {}
-    tol = 1e-9 * max(np.ptp(s1), np.ptp(s2), 1e-300)
-    sides = [(0, s1[0]), (0, s1[-1]), (1, s2[0]), (1, s2[-1])]
-    for name, (axis, val) in zip(side_names, sides):
-        if name is None:
-            continue
-        on = np.abs(params[:, axis] - val) <= tol
+    for name, pred in (sets or {}).items():
+        on = np.asarray(pred(params), bool)
         if not np.any(on):
             continue
         node_sets[name], edge_sets[name] = np.nonzero(on)[0], _edges_within(cells, on)

@@ -35,13 +35,14 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from jaxmorph.errors import MeshError, ParameterError
-from jaxmorph.mesh import Mesh, check_mesh, merge_points, to_quadratic
+from jaxmorph.mesh import Mesh, boundary_facets, check_mesh, merge_points, to_quadratic
 from jaxmorph.mesh.structured import StructuredGrid
-from jaxmorph.shell.generators import surface_from_map
+from jaxmorph.mesh.topology import p1_signed_volumes
+from jaxmorph.shell.generators import surface_from_map, surface_from_params
 from jaxmorph.shell.mesh import ShellMesh
 
-__all__ = ["CASES", "LungCase", "LungGeometry", "LungResolution", "RESOLUTIONS", "roi_mesh", "epithelium_mesh",
-           "match_nodes", "ellipse_perimeter"]
+__all__ = ["CASES", "LungCase", "LungGeometry", "LungResolution", "RESOLUTIONS", "CapPatch", "CapLattice",
+           "cap_lattice", "roi_mesh", "epithelium_mesh", "match_nodes", "ellipse_perimeter"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,20 @@ class LungResolution:
     n_cap: int = 10
     n_rho: int = 6
     rho_grading: float = 1.6
+    #: "ogrid" (default): an O-grid patch over the pole (:class:`CapPatch`); "polar": the (θ, s)
+    #: lattice up to the pole (meridians converge there: slivers; kept for comparison)
+    cap: str = "ogrid"
+
+    def __post_init__(self):
+        if self.cap not in ("ogrid", "polar"):
+            raise ParameterError(f"lung resolution: cap must be 'ogrid' or 'polar', got {self.cap!r}")
+        for name in ("n_theta", "n_tube", "n_cap", "n_rho"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ParameterError(f"lung resolution: {name} must be an integer >= 1, got {v!r}")
+        if self.n_theta < 4 or self.n_theta % 2:
+            # θ = π/2 (the yz profile, and the patch's grid line through the pole) must be a lattice line
+            raise ParameterError(f"lung resolution: n_theta must be even and >= 4, got {self.n_theta}")
 
 
 RESOLUTIONS = {
@@ -296,10 +311,301 @@ class LungGeometry:
         rho = np.linspace(0.0, 1.0, res.n_rho + 1) ** res.rho_grading
         return th, s, rho, res.n_tube + n_side
 
+    def cap_patch(self, res: LungResolution | str = "coarse") -> "CapPatch | None":
+        """The O-grid patch that replaces the polar rows above ψ1 (None for ``res.cap == "polar"``).
+
+        k = ⌊(n_theta + 1)/4⌋ ring segments on each short side (n_theta − 2k, even, on the long
+        one: the patch has a grid line on θ = π/2); ψ1 the lattice line at or above the wall–top
+        corner whose patch cells come nearest in area to the ring cells just below ψ1 (on the
+        scaled unit sphere: (π q1²/2)/((n_theta − 2k) k) against (π/n_theta) sin q1 Δψ).
+        """
+        res = RESOLUTIONS[res] if isinstance(res, str) else res
+        if res.cap == "polar":
+            return None
+        _, s, _, i_corner = self.grid(res)
+        n = res.n_theta
+        k = max(1, (n + 1) // 4)
+        psi = (s - self.tube_length) / self.cap
+        best = None
+        for j1 in range(i_corner, len(s) - 1):  # at least one polar row replaced; ψ1 ≥ ψ_corner
+            q1 = 0.5 * np.pi - psi[j1]
+            a_patch = 0.5 * np.pi * q1 ** 2 / ((n - 2 * k) * k)
+            a_ring = np.pi / n * np.sin(q1) * (psi[j1] - psi[j1 - 1])
+            score = abs(math.log(a_patch / a_ring))
+            if best is None or score < best[0]:
+                best = (score, j1)
+        j1 = best[1]
+        return CapPatch(j1=j1, s1=float(s[j1]), k=k, n_theta=n, tube_length=self.tube_length, cap=self.cap)
+
+
+@dataclass(frozen=True)
+class CapPatch:
+    """The O-grid patch over the cap's pole: a mapped half square in the flattened polar
+    coordinates (u, v) = q (cos θ, sin θ), q = π/2 − ψ (rad), of the cap's scaled unit sphere
+    (x/a, y/b, (z − ℓ)/c) = (cos ψ cos θ, cos ψ sin θ, sin ψ), bounded by the lattice line ψ1.
+
+    Vertices: a uniform (n_theta − 2k) × k grid in logical coordinates (ξ, η) ∈ [−1, 1] × [0, 1]
+    placed by transfinite (Coons) interpolation of the four sides: η = 0 the diameter v = 0 (the
+    symmetry line y = 0, through the pole at ξ = 0), u = q1 ξ; ξ = 1 the ring arc θ = θa η; η = 1
+    the arc θ = θa + (π − 2θa)(1 − ξ)/2; ξ = −1 the arc θ = π − θa η (θa = kπ/n_theta). The sides
+    are linear in θ, so the boundary vertices are the ring's on ψ1; the placement is made exactly
+    mirror-symmetric in ξ (x → −x), so ξ = 0 is the meridian θ = π/2.
+
+    Edges (the patch's chart for midpoints): straight in (u, v), except those along ψ1, which
+    are the ring's arcs (midpoint at the mean θ). Not the Coons map itself: at the corners θa and
+    π − θa its two sides are one smooth arc, the map's Jacobian vanishes there, and the images of
+    logical midpoints would make the corner cells' P2 edges tangent to the arc (inverted tet10).
+    (u, v) → the sphere (the azimuthal equidistant map) is smooth, the pole included.
+
+    Attributes: j1 (index of ψ1 in the s lattice), s1 = ℓ + c ψ1 (µm), k, n_theta, and the
+    tube length ℓ and cap height c (µm) that map q to s.
+    """
+
+    j1: int
+    s1: float
+    k: int
+    n_theta: int
+    tube_length: float
+    cap: float
+
+    @property
+    def n_long(self) -> int:
+        """Cells along ξ (the long side and the symmetry line), n_theta − 2k (even)."""
+        return self.n_theta - 2 * self.k
+
+    @property
+    def q1(self) -> float:
+        return 0.5 * np.pi - (self.s1 - self.tube_length) / self.cap
+
+    @property
+    def theta_a(self) -> float:
+        return self.k * np.pi / self.n_theta
+
+    def ring_uv(self, i) -> np.ndarray:
+        """(u, v) (M, 2) of the ring vertices θ_i = iπ/n_theta on ψ1, exactly mirror-symmetric
+        (v = 0 at θ = 0, π; u = 0 at π/2: no round-off off the symmetry lines)."""
+        i = np.asarray(i)
+        n = self.n_theta
+        j = np.minimum(i, n - i)
+        th = j * np.pi / n
+        u = np.where(2 * j == n, 0.0, self.q1 * np.cos(th))
+        return np.stack([np.where(i > n - i, -u, u), self.q1 * np.sin(th)], -1)
+
+    def _coons(self, xi, eta):
+        q1, ta = self.q1, self.theta_a
+        s, t = 0.5 * (1.0 + xi), eta
+        Ru, Rv = q1 * np.cos(ta * t), q1 * np.sin(ta * t)  # ξ = 1; ξ = −1 is its mirror image (−Ru, Rv)
+        thT = ta + (np.pi - 2 * ta) * (1.0 - s)
+        Tu, Tv = q1 * np.cos(thT), q1 * np.sin(thT)
+        ca, sa = q1 * np.cos(ta), q1 * np.sin(ta)
+        u = ((1 - t) * q1 * xi + t * Tu + (1 - s) * (-Ru) + s * Ru
+             - ((1 - s) * (1 - t) * (-q1) + s * (1 - t) * q1 + (1 - s) * t * (-ca) + s * t * ca))
+        v = t * Tv + Rv - t * sa  # the bottom (t = 0) is exactly v = 0
+        return u, v
+
+    def grid_uv(self) -> np.ndarray:
+        """(u, v) (N + 1, k + 1, 2) of the patch's vertex grid (N = n_long; index p along ξ from
+        −1 to 1, q along η): the ring's values on the arcs, Coons inside."""
+        N, k, n = self.n_long, self.k, self.n_theta
+        XI, ETA = np.meshgrid(-1.0 + 2.0 * np.arange(N + 1) / N, np.arange(k + 1) / k, indexing="ij")
+        up, vp = self._coons(XI, ETA)
+        um, vm = self._coons(-XI, ETA)
+        uv = np.stack([0.5 * (up - um), 0.5 * (vp + vm)], -1)  # exact mirror symmetry: u(ξ = 0) = 0
+        uv[:, 0, 1] = 0.0  # the symmetry line (no −0.0: atan2 would give −π)
+        uv[:, k] = self.ring_uv(n - k - np.arange(N + 1))
+        uv[N, :] = self.ring_uv(np.arange(k + 1))
+        uv[0, :] = self.ring_uv(n - np.arange(k + 1))
+        return uv
+
+    def params(self, uv: np.ndarray) -> np.ndarray:
+        """(θ, s) (M, 2) of flattened points (u, v) (M, 2): θ = atan2(v, u) (0 at the pole),
+        s = ℓ + c (π/2 − q)."""
+        uv = np.asarray(uv, float)
+        q = np.hypot(uv[:, 0], uv[:, 1])
+        th = np.where(q > 0, np.arctan2(uv[:, 1], uv[:, 0]), 0.0)
+        return np.stack([th, self.tube_length + self.cap * (0.5 * np.pi - q)], -1)
+
+    def midpoints(self, chart, a, b) -> np.ndarray:
+        """(θ, s) (M, 2) of the midpoints of edges with ends a, b (M, 4) = (θ, s, u, v) in a cell
+        of ``chart`` (M,) (0 ring, 1 patch): the mean (θ, s) on the ring and along ψ1 (both ends
+        at s1), else the image of the mean (u, v)."""
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        out = 0.5 * (a[:, :2] + b[:, :2])
+        tol = 1e-12 * max(self.s1, 1.0)
+        flat = (np.asarray(chart) > 0.5) & ~((np.abs(a[:, 1] - self.s1) <= tol) & (np.abs(b[:, 1] - self.s1) <= tol))
+        if np.any(flat):
+            out[flat] = self.params(0.5 * (a[flat, 2:4] + b[flat, 2:4]))
+        return out
+
+
+def _min_angles(X: np.ndarray) -> np.ndarray:
+    """Smallest interior angle (rad) of each triangle X (T, 3, 3)."""
+    out = np.full(X.shape[0], np.pi)
+    for i in range(3):
+        a, b = X[:, (i + 1) % 3] - X[:, i], X[:, (i + 2) % 3] - X[:, i]
+        cos = np.sum(a * b, -1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+        out = np.minimum(out, np.arccos(np.clip(cos, -1.0, 1.0)))
+    return out
+
+
+@dataclass(frozen=True)
+class CapLattice:
+    """The vertex triangulation shared by the shell and the mesenchyme (O-grid cap).
+
+    Attributes:
+        params: (V, 2) (θ, s) of every vertex (θ rad, s µm); the pole has θ = 0.
+        uv: (V, 2) flattened coordinates (u, v) (rad) of the patch's vertices (NaN off it).
+        tris: (T, 3) vertex indices of the triangles; ring triangles first.
+        chart: (T,) 0 for the (θ, s) ring, 1 for the patch.
+        patch: the :class:`CapPatch`.
+    """
+
+    params: np.ndarray
+    uv: np.ndarray
+    tris: np.ndarray
+    chart: np.ndarray
+    patch: CapPatch
+
+    def vertex_ref(self) -> np.ndarray:
+        """(V, 4) (θ, s, u, v) of every vertex, the ends' data of :meth:`CapPatch.midpoints`."""
+        return np.concatenate([self.params, self.uv], 1)
+
+    def tri6_params(self) -> np.ndarray:
+        """(6T, 2) (θ, s) of the six P2 nodes of every triangle (VTK order), each edge midpoint
+        from its triangle's chart."""
+        R = self.vertex_ref()[self.tris]  # (T, 3, 4)
+        mids = [self.patch.midpoints(self.chart, R[:, i], R[:, j]) for i, j in ((0, 1), (1, 2), (2, 0))]
+        return np.concatenate([R[..., :2], np.stack(mids, 1)], axis=1).reshape(-1, 2)
+
+
+def cap_lattice(geom: LungGeometry, res: LungResolution | str = "coarse") -> CapLattice:
+    """The O-grid lattice: the (θ, s) lattice (checkerboard diagonals) up to ψ1, then the
+    :class:`CapPatch` (each quad split along the diagonal that gives the larger smallest angle
+    on the midsurface, the corner quads through their corner; the left half mirrors the right,
+    so that the lattice is symmetric under x → −x)."""
+    res = RESOLUTIONS[res] if isinstance(res, str) else res
+    patch = geom.cap_patch(res)
+    if patch is None:
+        raise ParameterError("cap_lattice: the resolution asks for the polar cap (cap='polar')")
+    th, s, _, _ = geom.grid(res)
+    n, j1, k, N = res.n_theta, patch.j1, patch.k, patch.n_long
+    # ring: vertices (i, j), i over θ, j over s up to ψ1
+    I, J = np.meshgrid(np.arange(n + 1), np.arange(j1 + 1), indexing="ij")
+    ring_id = lambda i, j: j * (n + 1) + i  # noqa: E731
+    nv_ring = (n + 1) * (j1 + 1)
+    ci, cj = np.meshgrid(np.arange(n), np.arange(j1), indexing="ij")
+    ci, cj = ci.ravel(), cj.ravel()
+    flip = (ci + cj) % 2 == 1
+    c00, c10, c11, c01 = (ring_id(ci + a, cj + b) for a, b in ((0, 0), (1, 0), (1, 1), (0, 1)))
+    ring_tris = np.concatenate([np.stack([c00, c10, np.where(flip, c01, c11)], 1),
+                                np.stack([np.where(flip, c10, c00), c11, c01], 1)])
+    # patch: logical grid (p, q); its boundary vertices are the ring's on ψ1
+    G = -np.ones((N + 1, k + 1), np.int64)
+    G[:, k] = ring_id(n - k - np.arange(N + 1), j1)
+    G[N, :] = ring_id(np.arange(k + 1), j1)
+    G[0, :] = ring_id(n - np.arange(k + 1), j1)
+    inner = G < 0
+    G[inner] = nv_ring + np.arange(int(inner.sum()))
+    guv = patch.grid_uv()
+    params = np.concatenate([np.stack([th[I.ravel(order="F")], s[J.ravel(order="F")]], -1),
+                             patch.params(guv[inner])])
+    uv = np.full(params.shape, np.nan)
+    uv[G.ravel()] = guv.reshape(-1, 2)
+    # patch quads: the right half (p ≥ N/2) picks its diagonals, the left half mirrors them
+    X = geom.surface(params, 0.0)
+    p, q = np.meshgrid(np.arange(N // 2, N), np.arange(k), indexing="ij")
+    p, q = p.ravel(), q.ravel()
+    d00, d10, d11, d01 = G[p, q], G[p + 1, q], G[p + 1, q + 1], G[p, q + 1]
+    split_a = np.minimum(_min_angles(X[np.stack([d00, d10, d11], 1)]), _min_angles(X[np.stack([d00, d11, d01], 1)]))
+    split_b = np.minimum(_min_angles(X[np.stack([d00, d10, d01], 1)]), _min_angles(X[np.stack([d10, d11, d01], 1)]))
+    # the corner quad has three vertices on the arc: its other diagonal would be a chord of it
+    use_a = (split_a >= split_b) | ((p == N - 1) & (q == k - 1))
+    ptris = []
+    for pp, qq, a in ((p, q, use_a), (N - 1 - p, q, ~use_a)):  # the mirror image of 00–11 is 10–01
+        g = np.stack([G[pp, qq], G[pp + 1, qq], G[pp + 1, qq + 1], G[pp, qq + 1]], 1)  # (Q, 4)
+        for tt in (np.where(a[:, None], [0, 1, 2], [0, 1, 3]), np.where(a[:, None], [0, 2, 3], [1, 2, 3])):
+            ptris.append(np.take_along_axis(g, tt, 1))
+    ptris = np.concatenate(ptris)
+    tris = np.concatenate([ring_tris, ptris])
+    chart = np.concatenate([np.zeros(len(ring_tris), np.int64), np.ones(len(ptris), np.int64)])
+    return CapLattice(params, uv, tris, chart, patch)
+
+
+#: prism (v0 < v1 < v2 at the bottom, primes on top) -> 3 tets, for the diagonals v0–v1', v0–v2',
+#: v1–v2' that the lower-index rule puts on the side faces (positions: 0–2 bottom, 3–5 top)
+_PRISM_TETS = np.array([[0, 1, 2, 5], [0, 1, 5, 4], [0, 3, 4, 5]])
+
+
+def roi_mesh(geom: LungGeometry, res: LungResolution | str = "coarse", quadratic: bool = True) -> Mesh:
+    """The mesenchyme of the half-domain ROI as a tet10 (or tet4) mesh, in µm.
+
+    O-grid cap (default): the shell's vertex triangulation (:func:`cap_lattice`) extruded along
+    the lines of :meth:`LungGeometry.mesenchyme_map` over the ρ layers; each prism is cut into 3
+    tets by the diagonals that run from the lower-index bottom vertex of each side face (one
+    rule for both cells of a face, so the tets are conforming). Midpoints are the images of the
+    parameter midpoints in each cell's chart ((θ, s, ρ) on the ring; over the patch (u, v, ρ),
+    with the ring's arcs along ψ1: :meth:`CapPatch.midpoints`), so both sides of the ψ1 surface
+    agree. ``res.cap == "polar"``: the structured (θ, s, ρ) grid.
+
+    Facet sets: ``epithelium`` (the basal surface, c = 0), ``pleura`` (the top, n·D∇c = k),
+    ``sides`` (the ROI wall), ``bottom`` (z = 0), ``symmetry`` (y = 0); region ``mesenchyme``.
+    ``mesh.params`` is not stored; :func:`match_nodes` pairs shell and transport nodes by position.
+    """
+    res = RESOLUTIONS[res] if isinstance(res, str) else res
+    if res.cap == "polar":
+        return _roi_mesh_polar(geom, res, quadratic)
+    lat = cap_lattice(geom, res)
+    _, _, rho, _ = geom.grid(res)
+    nl, V = len(rho) - 1, lat.params.shape[0]
+    bot = np.sort(lat.tris, axis=1)  # (T, 3) v0 < v1 < v2
+    T, layer = len(bot), np.arange(nl)
+    # prism nodes (T, L, 6): bottom then top, global index layer * V + vertex
+    pn = np.concatenate([bot[:, None, :] + (layer * V)[None, :, None],
+                         bot[:, None, :] + ((layer + 1) * V)[None, :, None]], axis=2)
+    cells = pn[:, :, _PRISM_TETS].reshape(-1, 4)
+    # per-cell reference (chart, θ, s, u, v, ρ) of the 4 vertices, for the midpoints' charts
+    vref = lat.vertex_ref()[bot]  # (T, 3, 4)
+    pref = np.concatenate([np.broadcast_to(lat.chart[:, None, None, None], (T, nl, 6, 1)).astype(float),
+                           np.broadcast_to(np.concatenate([vref, vref], 1)[:, None], (T, nl, 6, 4)),
+                           np.concatenate([np.broadcast_to(rho[:-1][None, :, None], (T, nl, 3)),
+                                           np.broadcast_to(rho[1:][None, :, None], (T, nl, 3))], 2)[..., None]], -1)
+    cell_ref = pref[:, :, _PRISM_TETS].reshape(-1, 4, 6)
+    vparams = np.tile(lat.params, (nl + 1, 1))
+    vrho = np.repeat(rho, V)
+    X = geom.mesenchyme_map(np.column_stack([vparams, vrho]))
+    neg = p1_signed_volumes(X, cells) < 0
+    cells[neg] = cells[neg][:, [0, 2, 1, 3]]
+    cell_ref[neg] = cell_ref[neg][:, [0, 2, 1, 3]]
+    # boundary facets (outward), sorted into the sets by their vertices' layer and parameters
+    fac, _, _ = boundary_facets(cells, "tet4")
+    lay, vv = fac // V, fac % V
+    P = lat.params[vv]  # (F, 3, 2)
+    tol = 1e-9 * geom.s_max
+    _, s, _, i_corner = geom.grid(res)
+    ep = np.all(lay == 0, 1)
+    out = np.all(lay == nl, 1)
+    top = out & np.all(P[..., 1] >= s[i_corner] - tol, 1)
+    bottom = ~ep & ~out & np.all(np.abs(P[..., 1]) <= tol, 1)
+    on_y0 = (np.abs(P[..., 0]) <= 1e-12) | (np.abs(P[..., 0] - np.pi) <= 1e-12)
+    sym = ~ep & ~out & ~bottom & np.all(on_y0, 1)
+    if not np.all(ep | out | bottom | sym):
+        bad = int(np.nonzero(~(ep | out | bottom | sym))[0][0])
+        raise MeshError(f"roi_mesh: boundary facet {fac[bad].tolist()} belongs to no boundary part")
+    facets = {"epithelium": fac[ep], "bottom": fac[bottom], "symmetry": fac[sym], "pleura": fac[top],
+              "sides": fac[out & ~top]}
+    mesh = Mesh(X, cells, "tet4", {"mesenchyme": np.arange(cells.shape[0])}, facets, units=geom.units)
+    if quadratic:
+        def midpoint(ra, rb):  # -> (θ, s, ρ) of the edge midpoints
+            return np.column_stack([lat.patch.midpoints(ra[:, 0], ra[:, 1:5], rb[:, 1:5]), 0.5 * (ra[:, 5] + rb[:, 5])])
+
+        mesh = to_quadratic(mesh, geom.mesenchyme_map, cell_reference=cell_ref, midpoint_rule=midpoint)
+    check_mesh(mesh)
+    return mesh
+
 
 def _pole_rule(s_max: float):
-    """Midpoint of an edge ending at the pole: along the other vertex's meridian (θ of that
-    vertex), so that one geometric edge gets one midpoint whichever cell it comes from."""
+    """Midpoint of an edge ending at the pole (polar cap): along the other vertex's meridian (θ of
+    that vertex), so that one geometric edge gets one midpoint whichever cell it comes from."""
 
     def rule(ra, rb):
         ra, rb = ra.copy(), rb.copy()
@@ -312,14 +618,8 @@ def _pole_rule(s_max: float):
     return rule
 
 
-def roi_mesh(geom: LungGeometry, res: LungResolution | str = "coarse", quadratic: bool = True) -> Mesh:
-    """The mesenchyme of the half-domain ROI as a tet10 (or tet4) mesh, in µm.
-
-    Facet sets: ``epithelium`` (the basal surface, c = 0), ``pleura`` (the top, n·D∇c = k),
-    ``sides`` (the ROI wall), ``bottom`` (z = 0), ``symmetry`` (y = 0); region ``mesenchyme``.
-    ``mesh.params`` is not stored; :func:`match_nodes` pairs shell and transport nodes by position.
-    """
-    res = RESOLUTIONS[res] if isinstance(res, str) else res
+def _roi_mesh_polar(geom: LungGeometry, res: LungResolution, quadratic: bool = True) -> Mesh:
+    """:func:`roi_mesh` on the structured (θ, s, ρ) grid up to the pole (the polar cap)."""
     th, s, rho, i_corner = geom.grid(res)
     grid = StructuredGrid([th, s, rho])
     nt, nr = len(th) - 1, len(rho) - 1
@@ -351,12 +651,27 @@ def roi_mesh(geom: LungGeometry, res: LungResolution | str = "coarse", quadratic
 
 
 def epithelium_mesh(geom: LungGeometry, res: LungResolution | str = "coarse") -> ShellMesh:
-    """The epithelial midsurface (P2 triangles on the (θ, s) lattice of :func:`roi_mesh`),
-    thickness Φ, normals apical → basal (lumen → mesenchyme).
+    """The epithelial midsurface (P2 triangles on the lattice of :func:`roi_mesh`: the (θ, s)
+    lattice and, by default, the O-grid patch over the pole, :func:`cap_lattice`), thickness Φ,
+    normals apical → basal (lumen → mesenchyme). ``params`` (N, 2) are (θ, s) for every node
+    (the pole has θ = 0).
 
-    Node sets: ``symmetry0`` (θ = 0), ``symmetry1`` (θ = π), ``base`` (z = 0), ``pole`` (the tip).
+    Node sets: ``symmetry0`` (θ = 0: y = 0, x ≥ 0, the pole included), ``symmetry1`` (θ = π),
+    ``base`` (z = 0), ``pole`` (the tip).
     """
     res = RESOLUTIONS[res] if isinstance(res, str) else res
+    if res.cap == "polar":
+        return _epithelium_mesh_polar(geom, res)
+    lat = cap_lattice(geom, res)
+    tol = 1e-9 * max(np.pi, geom.s_max)
+    sets = {"symmetry0": lambda P: np.abs(P[:, 0]) <= tol, "symmetry1": lambda P: np.abs(P[:, 0] - np.pi) <= tol,
+            "base": lambda P: np.abs(P[:, 1]) <= tol, "pole": lambda P: np.abs(P[:, 1] - geom.s_max) <= tol}
+    return surface_from_params(lat.tri6_params(), lambda p: geom.surface(p, 0.0), geom.normal, geom.thickness,
+                               sets, units=geom.units)
+
+
+def _epithelium_mesh_polar(geom: LungGeometry, res: LungResolution) -> ShellMesh:
+    """:func:`epithelium_mesh` on the (θ, s) lattice up to the pole (the polar cap)."""
     th, s, _, _ = geom.grid(res)
     return surface_from_map(th, s, lambda p: geom.surface(p, 0.0), geom.normal, geom.thickness,
                             diagonal="alternate", pole="s2max",

@@ -21,6 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from jaxmorph.errors import ParameterError
 from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution, epithelium_mesh, match_nodes, roi_mesh
 
 __all__ = ["FluxPattern", "classify_flux", "SINGLE_TOL", "RING_TOL", "flux_on_shell", "transition_L"]
@@ -62,8 +63,8 @@ def classify_flux(shell, q: np.ndarray, geom: LungGeometry, single_tol: float = 
     if dip <= single_tol:
         pattern, contrast, axis, lat, th = "single spot", 0.0, None, 0.0, 0.0
     else:
-        ring = np.nonzero(np.isclose(P[:, 1], P[i, 1], rtol=0, atol=1e-9 * geom.s_max))[0]
-        contrast = float((q[ring].max() - q[ring].min()) / q[ring].max())
+        q_ring = _latitude_values(shell, q, geom, i)
+        contrast = float((q_ring.max() - q_ring.min()) / q_ring.max())
         th = float(np.degrees(P[i, 0]))
         if contrast <= ring_tol:
             pattern, axis = "ring", None
@@ -77,6 +78,46 @@ def classify_flux(shell, q: np.ndarray, geom: LungGeometry, single_tol: float = 
     qc = q[cells[:, 3:]].mean(axis=1)
     return FluxPattern(pattern, float(dip), float(contrast), q_tip, q_max, lat,
                        float(th) if pattern != "single spot" else 0.0, axis, float(np.sum(a * qc) / np.sum(a)))
+
+
+#: interpolation points per ring segment of the lattice where no ring of nodes carries the latitude
+_SAMPLES_PER_SEGMENT = 4
+#: the sub-triangles of a P2 triangle (vertices 0–2, midpoints 3–5: edges 01, 12, 20)
+_TRI6_SPLIT = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
+
+
+def _latitude_values(shell, q: np.ndarray, geom: LungGeometry, i: int) -> np.ndarray:
+    """q along the latitude line through node i, θ ∈ [0, π]: the nodes of that ring where the
+    (θ, s) lattice has one (every node at node i's s, from θ = 0 to π); above the O-grid patch's
+    line ψ1, where nodes do not lie on latitude lines, q interpolated at points of the line (node
+    i's θ among them), piecewise linearly on the 4 sub-triangles of each P2 triangle in the
+    flattened coordinates (u, v) = (π/2 − ψ)(cos θ, sin θ)."""
+    P = np.asarray(shell.params)
+    ring = np.nonzero(np.isclose(P[:, 1], P[i, 1], rtol=0, atol=1e-9 * geom.s_max))[0]
+    th = P[ring, 0]
+    if np.any(np.abs(th) <= 1e-9) and np.any(np.abs(th - np.pi) <= 1e-9):
+        return q[ring]
+    psi = np.clip((P[:, 1] - geom.tube_length) / geom.cap, 0.0, np.pi / 2)
+    r = 0.5 * np.pi - psi
+    uv = np.stack([r * np.cos(P[:, 0]), r * np.sin(P[:, 0])], -1)
+    cells = np.asarray(shell.cells)
+    cells = cells[(P[cells, 1] >= geom.tube_length).all(axis=1)]
+    sub = cells[:, _TRI6_SPLIT].reshape(-1, 3)
+    n_seg = int(np.sum(np.abs(P[:, 1] - geom.tube_length) <= 1e-9 * geom.s_max)) // 2  # P2 nodes on the cap's base ring
+    ts = np.union1d(np.linspace(0.0, np.pi, _SAMPLES_PER_SEGMENT * max(n_seg, 1) + 1), [P[i, 0]])
+    pts = r[i] * np.stack([np.cos(ts), np.sin(ts)], -1)
+    A, B, C = uv[sub[:, 0]], uv[sub[:, 1]], uv[sub[:, 2]]
+    det = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (B[:, 1] - A[:, 1]) * (C[:, 0] - A[:, 0])
+    d = pts[:, None, :] - A[None]
+    l1 = (d[..., 0] * (C[:, 1] - A[:, 1]) - d[..., 1] * (C[:, 0] - A[:, 0])) / det
+    l2 = ((B[:, 0] - A[:, 0]) * d[..., 1] - (B[:, 1] - A[:, 1]) * d[..., 0]) / det
+    lam = np.stack([1.0 - l1 - l2, l1, l2], -1)  # (M, S, 3)
+    inside = np.all(lam >= -1e-9, axis=-1)
+    if not np.all(inside.any(axis=1)):
+        raise ParameterError("flux pattern: a point of the latitude line lies in no cap triangle")
+    k = np.argmax(inside, axis=1)
+    w = lam[np.arange(len(ts)), k]
+    return np.einsum("ma,ma->m", w, q[sub[k]])
 
 
 def flux_on_shell(geom: LungGeometry, res: LungResolution | str = "coarse", D: float = 1.0, k: float = 1.0):
