@@ -3,6 +3,7 @@ self-intersection, differentiability, CLI."""
 
 import json
 import math
+from dataclasses import replace
 
 import jax
 import jax.numpy as jnp
@@ -11,11 +12,12 @@ import pytest
 
 import jaxmorph  # noqa: F401  (x64)
 from jaxmorph.errors import ParameterError
-from jaxmorph.mesh import box, check_mesh, to_quadratic
+from jaxmorph.mesh import box, cell_quality, check_mesh, to_quadratic
 from jaxmorph.metrics import surfaces_self_intersection
 from jaxmorph.scenarios.lung import run as lr
 from jaxmorph.scenarios.lung import shape as ls
-from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution, epithelium_mesh, match_nodes, roi_mesh
+from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh, match_nodes,
+                                             roi_mesh)
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import classify_flux, flux_on_shell
 from jaxmorph.transport import facet_quadrature, solve_diffusion
@@ -40,6 +42,68 @@ def test_roi_mesh_volume_and_areas_exact_for_the_axisymmetric_case():
     assert facet_quadrature(m, "epithelium").measure == pytest.approx(epi, rel=1e-4)
     # ROI area ratio 1:4 with the basal cross-section
     assert math.pi * A * B == pytest.approx(4 * math.pi * Rb ** 2, rel=1e-12)
+
+
+def _cap_quality(g, res):
+    """(smallest angle (deg) of the shell's vertex triangles above the wall–top corner latitude,
+    largest vertex valence of the shell, smallest tet mean ratio in the mesenchyme above the
+    basal corner ring)."""
+    sh, roi = epithelium_mesh(g, res), roi_mesh(g, res)
+    P, c, X = np.asarray(sh.params), np.asarray(sh.cells), np.asarray(sh.points)
+    top = ((P[:, 1] - g.tube_length) / g.cap >= g.psi_corner() - 1e-12)[c].all(axis=1)
+    T = X[c[top, :3]]
+    ang = []
+    for i in range(3):
+        a, b = T[:, (i + 1) % 3] - T[:, i], T[:, (i + 2) % 3] - T[:, i]
+        ang.append(np.degrees(np.arccos(np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1))))
+    edges = np.unique(np.sort(np.concatenate([c[:, [0, 1]], c[:, [1, 2]], c[:, [2, 0]]]), axis=1), axis=0)
+    Y = np.asarray(roi.points)[np.asarray(roi.cells)[:, :4]]
+    above = Y[..., 2].mean(axis=1) >= g.tube_length + g.cap * math.sin(g.psi_corner()) + g.thickness
+    return float(np.min(ang)), int(np.bincount(edges.ravel()).max()), float(cell_quality(roi)[above].min())
+
+
+@pytest.mark.parametrize("case", [1, 4])
+def test_the_o_grid_cap_has_no_pole_slivers(case):
+    g = LungGeometry(case=case, L=10.0)
+    polar = replace(RESOLUTIONS["coarse"], cap="polar")
+    ang0, val0, q0 = _cap_quality(g, polar)
+    ang, val, q = _cap_quality(g, "coarse")
+    # the polar lattice: n_theta + 1 edges at the pole, its triangles' apex angle 180°/n_theta
+    # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.6°; tets 0.18, 0.17)
+    assert val0 == RESOLUTIONS["coarse"].n_theta + 1 and ang0 < 15.0 and q0 < 0.19
+    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 29-32°, tets ≥ 0.24
+    assert val <= 8 and ang > 25.0 and q > 0.2
+    patch = g.cap_patch("coarse")
+    _, s, _, i_corner = g.grid(RESOLUTIONS["coarse"])
+    assert patch.j1 >= i_corner and patch.s1 == s[patch.j1]  # ψ1: a lattice line at or above the corner
+    assert patch.n_long % 2 == 0 and patch.n_long + 2 * patch.k == RESOLUTIONS["coarse"].n_theta
+
+
+@pytest.mark.parametrize("case,axes_of,res", [(1, "apical", "tiny"), (4, "apical", "tiny"), (3, "mid", "tiny"),
+                                              (2, "apical", "medium"), (4, "apical", "coarse")])
+def test_the_o_grid_lattice_is_mirror_symmetric_with_exact_symmetry_sets(case, axes_of, res):
+    g = LungGeometry(case=case, L=20.0, thickness=15.0 if axes_of == "apical" else 5.0, axes_of=axes_of)
+    res = TINY if res == "tiny" else res
+    sh, roi = epithelium_mesh(g, res), roi_mesh(g, res)
+    match_nodes(sh, roi, g)
+    X, P = np.asarray(sh.points), np.asarray(sh.params)
+    # every node (midpoints included) at its (θ, s): the parameters are a chart of the whole shell
+    assert np.allclose(g.surface(P, 0.0), X, rtol=0, atol=1e-12 * g.height)
+    # x -> −x maps the lattice onto itself (node for node)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(X).query(X * np.array([-1.0, 1.0, 1.0]))
+    assert d.max() < 1e-9 * g.height
+    y0 = np.nonzero(np.abs(X[:, 1]) <= 1e-12 * g.height)[0]
+    s0, s1 = sh.node_sets["symmetry0"], sh.node_sets["symmetry1"]
+    assert np.array_equal(np.union1d(s0, s1), y0) and np.intersect1d(s0, s1).size == 0
+    assert np.all(X[s0, 0] >= 0) and np.all(X[s1, 0] < 0) and sh.node_sets["pole"][0] in s0
+    # the meridian θ = π/2 runs through the patch to the pole on x = 0
+    on = np.nonzero(np.isclose(P[:, 0], 0.5 * np.pi, rtol=0, atol=1e-12))[0]
+    assert np.allclose(X[on, 0], 0.0, atol=1e-12 * g.height) and P[on, 1].max() > g.cap_patch(res).s1
+    Y = np.asarray(roi.points)
+    assert np.allclose(Y[np.unique(roi.facets["symmetry"]), 1], 0.0, atol=1e-12 * g.height)
+    assert np.allclose(Y[np.unique(roi.facets["bottom"]), 2], 0.0, atol=1e-12 * g.height)
 
 
 @pytest.mark.parametrize("case", [2, 3, 4])
@@ -88,6 +152,24 @@ def test_flux_patterns_follow_the_thesis(case, L, pattern, axis):
     assert fp.axis == axis
     if pattern == "ring":
         assert fp.azimuthal_contrast < 0.02 and fp.dip > 0.02
+
+
+def test_flux_contrast_inside_the_o_grid_patch_is_read_along_the_latitude_line():
+    # q(ψ, θ) = (1 − 0.25 (ψ − ψ*)²)(1 + ε cos 2θ) with its ring of maxima at ψ* inside the patch,
+    # off the lattice's rings (about the curvature of the thesis's ring, a 5 % dip over 27°; a
+    # 1.4 % dip here): the contrast along ψ* is 2ε/(1 + ε); ε = 0 a ring, contrast 0
+    g = LungGeometry(case=1, L=10.0)
+    sh = epithelium_mesh(g, "coarse")
+    P = np.asarray(sh.params)
+    psi = np.clip((P[:, 1] - g.tube_length) / g.cap, 0.0, 0.5 * np.pi)
+    psi_star = 0.5 * (0.5 * np.pi + (g.cap_patch("coarse").s1 - g.tube_length) / g.cap)
+    for eps, pattern in ((0.0, "ring"), (0.1, "split")):
+        q = (1.0 - 0.25 * (psi - psi_star) ** 2) * (1.0 + eps * np.cos(2 * P[:, 0]))
+        fp = classify_flux(sh, q, g)
+        assert fp.pattern == pattern
+        assert fp.spot_latitude_deg == pytest.approx(np.degrees(0.5 * np.pi - psi_star), abs=3.0)
+        # P1 interpolation on the P2 nodes: errors of h²/8 |q''| ≈ 0.1²/8 · 0.5 = 6e-4
+        assert fp.azimuthal_contrast == pytest.approx(2 * eps / (1 + eps), abs=1e-3)
 
 
 def test_fig519_geometry_self_intersects_and_is_reported(tmp_path):

@@ -20,11 +20,23 @@ lumen's, the only reading for which Φ = 15 µm leaves a lumen — and the circu
 area (radius √(20·10) ≈ 14.1 µm); cap height c = √(a b); straight part ℓ = 30 µm; elliptical ROI
 aspect ratio 2.
 
-Both meshes come from one parameter grid (θ ∈ [0, π], s, ρ): s = z on the tube and s = ℓ + c ψ on
-the cap (ψ the cap latitude, the pole at ψ = π/2); ρ ∈ [0, 1] runs along straight lines from the
-basal surface to the ROI boundary (side wall, then the pleural top). The transport mesh is tet10
-with mapped (curved) midpoints; the shell mesh is the P2 triangulation of the same (θ, s) lattice,
-so every shell node sits exactly Φ/2 inside one transport node of the epithelial boundary.
+Both meshes come from one surface lattice and the parameters (θ ∈ [0, π], s, ρ): s = z on the tube
+and s = ℓ + c ψ on the cap (ψ the cap latitude, the pole at ψ = π/2); ρ ∈ [0, 1] runs along
+straight lines from the basal surface to the ROI boundary (side wall, then the pleural top). The
+shell mesh is the P2 triangulation of the lattice; the transport mesh (tet10, mapped curved
+midpoints) is that triangulation extruded over the ρ layers, so every shell node sits exactly Φ/2
+inside one transport node of the epithelial boundary.
+
+The lattice (:func:`cap_lattice`): the (θ, s) grid for the tube and the cap up to a latitude line
+ψ1 (at or above the ROI's wall–top corner line, so the pleura/sides split stays a lattice line),
+and above it an O-grid patch (:class:`CapPatch`): a mapped half square in the flattened polar
+coordinates (u, v) = (π/2 − ψ)(cos θ, sin θ) of the ellipsoid's scaled unit sphere, its three arcs
+carrying the ψ1 ring's k, n_theta − 2k, k segments, its fourth side the symmetry line y = 0
+through the pole, and a grid line on θ = π/2. No meridians converge at the pole: every vertex has
+valence ≤ 8 and the cap's triangles no longer thin out towards the tip (coarse: smallest angle
+14° → 32°, tet mean ratio 0.18 → 0.25 for case 1). Node parameters stay (θ, s) everywhere (θ =
+atan2 in the scaled coordinates, 0 at the pole), so the profiles θ = 0, π, π/2 are node lines.
+``LungResolution(cap="polar")`` gives the former lattice (the (θ, s) grid up to the pole).
 """
 
 from __future__ import annotations
@@ -69,9 +81,10 @@ CASES = {
 
 @dataclass(frozen=True)
 class LungResolution:
-    """Grid cells: n_theta over the half circumference, n_tube along the straight part, n_cap over
-    the cap's latitude (split between the wall-facing and the pleura-facing parts), n_rho across the
-    mesenchyme (graded towards the epithelium by ``rho_grading``: ρ_i = (i/n)^grading)."""
+    """Grid cells: n_theta (even) over the half circumference, n_tube along the straight part, n_cap
+    over the cap's latitude (split between the wall-facing and the pleura-facing parts; with the
+    O-grid cap the rows above ψ1 give way to the patch, :meth:`LungGeometry.cap_patch`), n_rho
+    across the mesenchyme (graded towards the epithelium by ``rho_grading``: ρ_i = (i/n)^grading)."""
 
     n_theta: int = 12
     n_tube: int = 4

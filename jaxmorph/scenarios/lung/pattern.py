@@ -5,8 +5,10 @@ Measure (documented, thresholds exposed):
 * ``dip = 1 − q_tip / q_max`` over the cap (q the flux into the epithelium at the shell nodes,
   q_tip at the pole). ``dip ≤ single_tol`` (default 1 %): the tip is the hot spot —
   **single spot** ([GL18]: the tip extends).
-* otherwise the hot spot sits off the tip at latitude ψ*; along that latitude line the azimuthal
-  contrast ``(max − min) / max`` of q decides: ``≤ ring_tol`` (default 5 %) — **ring** (an annulus
+* otherwise the hot spot sits off the tip at latitude ψ*; along that latitude line (its ring of
+  nodes on the (θ, s) lattice; inside the O-grid patch over the pole, where nodes do not line up
+  on latitudes, q interpolated along the line) the azimuthal contrast ``(max − min) / max`` of q
+  decides: ``≤ ring_tol`` (default 5 %) — **ring** (an annulus
   of high flux, [GL18]: the tip flattens); larger — **split** spots (two hot spots, one at θ* and
   its mirror image across the symmetry plane; [GL18]: the tip splits). ``axis`` says along which
   cross-section axis the split spots lie (θ* = 0 or π: x, the major axis; π/2: y).
@@ -90,12 +92,13 @@ def _latitude_values(shell, q: np.ndarray, geom: LungGeometry, i: int) -> np.nda
     """q along the latitude line through node i, θ ∈ [0, π]: the nodes of that ring where the
     (θ, s) lattice has one (every node at node i's s, from θ = 0 to π); above the O-grid patch's
     line ψ1, where nodes do not lie on latitude lines, q interpolated at points of the line (node
-    i's θ among them), piecewise linearly on the 4 sub-triangles of each P2 triangle in the
+    i's θ among them, 4 a ring segment), piecewise linearly on the 4 sub-triangles of each P2 triangle in the
     flattened coordinates (u, v) = (π/2 − ψ)(cos θ, sin θ)."""
     P = np.asarray(shell.params)
-    ring = np.nonzero(np.isclose(P[:, 1], P[i, 1], rtol=0, atol=1e-9 * geom.s_max))[0]
-    th = P[ring, 0]
-    if np.any(np.abs(th) <= 1e-9) and np.any(np.abs(th - np.pi) <= 1e-9):
+    tol = 1e-9 * geom.s_max
+    ring = np.nonzero(np.abs(P[:, 1] - P[i, 1]) <= tol)[0]
+    n_ring = int(np.sum(np.abs(P[:, 1] - geom.tube_length) <= tol))  # P2 nodes of a lattice ring (the cap's base)
+    if ring.size >= n_ring:
         return q[ring]
     psi = np.clip((P[:, 1] - geom.tube_length) / geom.cap, 0.0, np.pi / 2)
     r = 0.5 * np.pi - psi
@@ -103,8 +106,7 @@ def _latitude_values(shell, q: np.ndarray, geom: LungGeometry, i: int) -> np.nda
     cells = np.asarray(shell.cells)
     cells = cells[(P[cells, 1] >= geom.tube_length).all(axis=1)]
     sub = cells[:, _TRI6_SPLIT].reshape(-1, 3)
-    n_seg = int(np.sum(np.abs(P[:, 1] - geom.tube_length) <= 1e-9 * geom.s_max)) // 2  # P2 nodes on the cap's base ring
-    ts = np.union1d(np.linspace(0.0, np.pi, _SAMPLES_PER_SEGMENT * max(n_seg, 1) + 1), [P[i, 0]])
+    ts = np.union1d(np.linspace(0.0, np.pi, _SAMPLES_PER_SEGMENT * max(n_ring // 2, 1) + 1), [P[i, 0]])
     pts = r[i] * np.stack([np.cos(ts), np.sin(ts)], -1)
     A, B, C = uv[sub[:, 0]], uv[sub[:, 1]], uv[sub[:, 2]]
     det = (B[:, 0] - A[:, 0]) * (C[:, 1] - A[:, 1]) - (B[:, 1] - A[:, 1]) * (C[:, 0] - A[:, 0])
