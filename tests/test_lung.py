@@ -235,6 +235,17 @@ def test_axisymmetric_case_keeps_its_aspect_ratio_and_thin_shells_change_it_more
         assert float(jnp.min(prob.surface(u, z)[:, 1])) > -1e-12
     assert float(prob.surface(u, 0.0)[tiny_model.pole, 1]) == 0.0
     assert not shell_self_intersection(prob, u, mirror_planes=[(1, 0.0)], warn=False).intersects
+    # around each full ring of nodes on the cap above the wall–top corner (ψ1, the O-grid patch's
+    # boundary, among them) |u| varies by < 0.5 % (0.15 % here, the lattice's and the transport's
+    # own asymmetry; 0.2 % on the polar lattice, 0.02 % on the coarse meshes)
+    g, P = tiny_model.geometry, np.asarray(tiny_model.shell_mesh.params)
+    mag = np.linalg.norm(np.asarray(prob.surface(u, 0.0) - prob.reference_surface(0.0)), axis=1)
+    n_ring = int(np.sum(np.abs(P[:, 1] - g.tube_length) <= 1e-9))
+    rings = [np.nonzero(np.abs(P[:, 1] - s) <= 1e-9)[0] for s in np.unique(P[:, 1])
+             if (s - g.tube_length) / g.cap >= g.psi_corner()]
+    rings = [r for r in rings if r.size >= n_ring]
+    assert any(np.all(np.abs(P[r, 1] - g.cap_patch(TINY).s1) <= 1e-9) for r in rings)
+    assert max(np.ptp(mag[r]) / np.mean(mag[r]) for r in rings) < 5e-3
     # axisymmetric: the two profiles agree (to the 6-cell lattice's own asymmetry, 3e-3 here; 2e-4
     # on the coarse mesh), F < 1 after growth, 1 on the sphere before it
     s = ls.tip_shape(tiny_model, u)
