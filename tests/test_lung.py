@@ -69,10 +69,11 @@ def test_the_o_grid_cap_has_no_pole_slivers(case):
     ang0, val0, q0 = _cap_quality(g, polar)
     ang, val, q = _cap_quality(g, "coarse")
     # the polar lattice: n_theta + 1 edges at the pole, its triangles' apex angle 180°/n_theta
-    # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.6°; tets 0.18, 0.17)
+    # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.6°; tets 0.184, 0.170)
     assert val0 == RESOLUTIONS["coarse"].n_theta + 1 and ang0 < 15.0 and q0 < 0.19
-    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 29-32°, tets ≥ 0.24
-    assert val <= 8 and ang > 25.0 and q > 0.2
+    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 35°/31°, tets 0.214/0.200
+    # (the flattest now those of the thin first ρ layer over the tip, no longer slivers at the axis)
+    assert val <= 8 and ang > 25.0 and q > 0.19
     patch = g.cap_patch("coarse")
     _, s, _, i_corner = g.grid(RESOLUTIONS["coarse"])
     assert patch.j1 >= i_corner and patch.s1 == s[patch.j1]  # ψ1: a lattice line at or above the corner
@@ -392,9 +393,9 @@ def test_tip_profile_nodes_and_the_undeformed_sphere_cap(tiny_model):
     P = np.asarray(m.shell_mesh.params)
     X = np.asarray(m.base_problem.reference_surface(1.0))
     patch = m.geometry.cap_patch(TINY)
-    # P2 cells a side over the cap: the ring's rows up to ψ1, then the patch's grid line to the pole
-    # (along y = 0 half its long side, along x = 0 its k cells)
-    ring_rows = patch.j1 - TINY.n_tube
+    # P2 cells a side over the cap: the ring's rows up to ψ1, the O-grid's transition layer, then the
+    # inner block's grid line to the pole (along y = 0 half its long side, along x = 0 its k cells)
+    ring_rows = patch.j1 - TINY.n_tube + 1
     for plane, patch_cells in (("xz", patch.n_long // 2), ("yz", patch.k)):
         idx, sign, cap = ls.profile_nodes(P, m.pole, plane, m.geometry.tube_length)
         prof = ls.profile_points(X, idx, sign, plane)

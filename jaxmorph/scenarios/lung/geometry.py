@@ -330,7 +330,7 @@ class LungGeometry:
         k = ⌊(n_theta + 1)/4⌋ ring segments on each short side (n_theta − 2k, even, on the long
         one: the patch has a grid line on θ = π/2); ψ1 the lattice line at or above the wall–top
         corner whose patch cells come nearest in area to the ring cells just below ψ1 (on the
-        scaled unit sphere: (π q1²/2)/((n_theta − 2k) k) against (π/n_theta) sin q1 Δψ).
+        scaled unit sphere: (π q1²/2)/(n_theta + (n_theta − 2k) k) against (π/n_theta) sin q1 Δψ).
         """
         res = RESOLUTIONS[res] if isinstance(res, str) else res
         if res.cap == "polar":
@@ -342,7 +342,7 @@ class LungGeometry:
         best = None
         for j1 in range(i_corner, len(s) - 1):  # at least one polar row replaced; ψ1 ≥ ψ_corner
             q1 = 0.5 * np.pi - psi[j1]
-            a_patch = 0.5 * np.pi * q1 ** 2 / ((n - 2 * k) * k)
+            a_patch = 0.5 * np.pi * q1 ** 2 / (n + (n - 2 * k) * k)
             a_ring = np.pi / n * np.sin(q1) * (psi[j1] - psi[j1 - 1])
             score = abs(math.log(a_patch / a_ring))
             if best is None or score < best[0]:
@@ -351,24 +351,36 @@ class LungGeometry:
         return CapPatch(j1=j1, s1=float(s[j1]), k=k, n_theta=n, tube_length=self.tube_length, cap=self.cap)
 
 
+#: how far the O-grid's inner curve goes from a circle (0) to a square (1): its corners must not be
+#: flat (a circle's: the inner block's corner cells would flatten), its sides' distance from ψ1
+#: not much more than at the corners (the transition cells there would be long); and the transition
+#: layer's thickness at the corners, in ring-cell widths q1 π/n_theta. Both chosen by the smallest
+#: angle of the patch's triangles over TINY/coarse/medium/fine, cases 1 and 4 (29–36° at 0.2 and
+#: 0.6; 16–28° at 0.5 and a mean thickness of one width; 25–35° at 0.1 or 0.2 and 0.5–0.7)
+_INNER_SQUARENESS = 0.2
+_CORNER_THICKNESS = 0.6
+
+
 @dataclass(frozen=True)
 class CapPatch:
-    """The O-grid patch over the cap's pole: a mapped half square in the flattened polar
-    coordinates (u, v) = q (cos θ, sin θ), q = π/2 − ψ (rad), of the cap's scaled unit sphere
+    """The O-grid patch over the cap's pole, in the flattened polar coordinates
+    (u, v) = q (cos θ, sin θ), q = π/2 − ψ (rad), of the cap's scaled unit sphere
     (x/a, y/b, (z − ℓ)/c) = (cos ψ cos θ, cos ψ sin θ, sin ψ), bounded by the lattice line ψ1.
 
-    Vertices: a uniform (n_theta − 2k) × k grid in logical coordinates (ξ, η) ∈ [−1, 1] × [0, 1]
-    placed by transfinite (Coons) interpolation of the four sides: η = 0 the diameter v = 0 (the
-    symmetry line y = 0, through the pole at ξ = 0), u = q1 ξ; ξ = 1 the ring arc θ = θa η; η = 1
-    the arc θ = θa + (π − 2θa)(1 − ξ)/2; ξ = −1 the arc θ = π − θa η (θa = kπ/n_theta). The sides
-    are linear in θ, so the boundary vertices are the ring's on ψ1; the placement is made exactly
-    mirror-symmetric in ξ (x → −x), so ξ = 0 is the meridian θ = π/2.
+    * a transition layer of n_theta quads: the ψ1 ring's vertices θ_i = iπ/n_theta joined
+      radially (along their meridians) to the vertices of an inner curve, a blend of the circle
+      and the square with corners on the rays θa = kπ/n_theta and π − θa
+      (:data:`_INNER_SQUARENESS`), its corners :data:`_CORNER_THICKNESS` ring cells inside ψ1;
+    * the inner block, a half square of (n_theta − 2k) × k quads whose three sides carry the inner
+      curve's k, n_theta − 2k, k segments and whose fourth side lies on the symmetry line v = 0
+      (y = 0) through the pole; its vertices by discrete transfinite (Coons) interpolation of
+      its sides, exactly mirror-symmetric in u (x → −x), so its middle grid line is θ = π/2.
 
-    Edges (the patch's chart for midpoints): straight in (u, v), except those along ψ1, which
-    are the ring's arcs (midpoint at the mean θ). Not the Coons map itself: at the corners θa and
-    π − θa its two sides are one smooth arc, the map's Jacobian vanishes there, and the images of
-    logical midpoints would make the corner cells' P2 edges tangent to the arc (inverted tet10).
-    (u, v) → the sphere (the azimuthal equidistant map) is smooth, the pole included.
+    Why not one Coons block bounded by ψ1 itself: at the corners θa its two sides form one smooth
+    arc, the map's Jacobian vanishes there, and the corner cells flatten with refinement (the
+    smallest angle fell from 32° to 17.5° from coarse to fine; 33–36° with the layer). Edges are straight in (u, v),
+    except those along ψ1, which are the ring's arcs (midpoint at the mean θ); (u, v) → the sphere
+    (the azimuthal equidistant map) is smooth, the pole included.
 
     Attributes: j1 (index of ψ1 in the s lattice), s1 = ℓ + c ψ1 (µm), k, n_theta, and the
     tube length ℓ and cap height c (µm) that map q to s.
@@ -383,7 +395,7 @@ class CapPatch:
 
     @property
     def n_long(self) -> int:
-        """Cells along ξ (the long side and the symmetry line), n_theta − 2k (even)."""
+        """Cells along u of the inner block (its long side and the symmetry line), n_theta − 2k (even)."""
         return self.n_theta - 2 * self.k
 
     @property
@@ -394,41 +406,53 @@ class CapPatch:
     def theta_a(self) -> float:
         return self.k * np.pi / self.n_theta
 
-    def ring_uv(self, i) -> np.ndarray:
-        """(u, v) (M, 2) of the ring vertices θ_i = iπ/n_theta on ψ1, exactly mirror-symmetric
-        (v = 0 at θ = 0, π; u = 0 at π/2: no round-off off the symmetry lines)."""
+    def _mirrored(self, i, f) -> np.ndarray:
+        """f(θ_j) (M, 2) for j = min(i, n − i), mirrored (u → −u) where i > n/2, with u = 0
+        exactly at θ = π/2 and v = 0 at θ = 0, π (no round-off off the symmetry lines)."""
         i = np.asarray(i)
         n = self.n_theta
         j = np.minimum(i, n - i)
-        th = j * np.pi / n
-        u = np.where(2 * j == n, 0.0, self.q1 * np.cos(th))
-        return np.stack([np.where(i > n - i, -u, u), self.q1 * np.sin(th)], -1)
+        uv = f(j * np.pi / n)
+        u = np.where(2 * j == n, 0.0, uv[..., 0])
+        v = np.where(j == 0, 0.0, uv[..., 1])
+        return np.stack([np.where(i > n - i, -u, u), v], -1)
 
-    def _coons(self, xi, eta):
-        q1, ta = self.q1, self.theta_a
-        s, t = 0.5 * (1.0 + xi), eta
-        Ru, Rv = q1 * np.cos(ta * t), q1 * np.sin(ta * t)  # ξ = 1; ξ = −1 is its mirror image (−Ru, Rv)
-        thT = ta + (np.pi - 2 * ta) * (1.0 - s)
-        Tu, Tv = q1 * np.cos(thT), q1 * np.sin(thT)
-        ca, sa = q1 * np.cos(ta), q1 * np.sin(ta)
-        u = ((1 - t) * q1 * xi + t * Tu + (1 - s) * (-Ru) + s * Ru
-             - ((1 - s) * (1 - t) * (-q1) + s * (1 - t) * q1 + (1 - s) * t * (-ca) + s * t * ca))
-        v = t * Tv + Rv - t * sa  # the bottom (t = 0) is exactly v = 0
-        return u, v
+    def ring_uv(self, i) -> np.ndarray:
+        """(u, v) (M, 2) of the ring vertices θ_i on ψ1."""
+        return self._mirrored(i, lambda th: self.q1 * np.stack([np.cos(th), np.sin(th)], -1))
+
+    def inner_radius(self) -> float:
+        """Size r_c (rad) of the inner curve, its corners' distance from the pole: the transition
+        layer is :data:`_CORNER_THICKNESS` ring-cell widths thick there."""
+        return self.q1 * (1.0 - _CORNER_THICKNESS * np.pi / self.n_theta)
+
+    def inner_uv(self, i) -> np.ndarray:
+        """(u, v) (M, 2) of the inner curve's vertices (on the rays θ_i)."""
+        ta, b, rc = self.theta_a, _INNER_SQUARENESS, self.inner_radius()
+
+        def f(th):  # th ≤ π/2: the right side (th ≤ θa) or the top side of the unit square
+            sq = np.where(th[..., None] <= ta, np.stack([np.full_like(th, np.cos(ta)), np.cos(ta) * np.tan(th)], -1),
+                          np.stack([np.sin(ta) / np.tan(np.maximum(th, 1e-300)), np.full_like(th, np.sin(ta))], -1))
+            return rc * ((1.0 - b) * np.stack([np.cos(th), np.sin(th)], -1) + b * sq)
+
+        return self._mirrored(i, f)
 
     def grid_uv(self) -> np.ndarray:
-        """(u, v) (N + 1, k + 1, 2) of the patch's vertex grid (N = n_long; index p along ξ from
-        −1 to 1, q along η): the ring's values on the arcs, Coons inside."""
+        """(u, v) (N + 1, k + 1, 2) of the inner block's vertex grid (N = n_long; p along u from
+        −u to +u, q along v): the inner curve on its three sides, Coons inside."""
         N, k, n = self.n_long, self.k, self.n_theta
-        XI, ETA = np.meshgrid(-1.0 + 2.0 * np.arange(N + 1) / N, np.arange(k + 1) / k, indexing="ij")
-        up, vp = self._coons(XI, ETA)
-        um, vm = self._coons(-XI, ETA)
-        uv = np.stack([0.5 * (up - um), 0.5 * (vp + vm)], -1)  # exact mirror symmetry: u(ξ = 0) = 0
-        uv[:, 0, 1] = 0.0  # the symmetry line (no −0.0: atan2 would give −π)
-        uv[:, k] = self.ring_uv(n - k - np.arange(N + 1))
-        uv[N, :] = self.ring_uv(np.arange(k + 1))
-        uv[0, :] = self.ring_uv(n - np.arange(k + 1))
-        return uv
+        T = self.inner_uv(n - k - np.arange(N + 1))  # top, p = 0 at θ = π − θa
+        R = self.inner_uv(np.arange(k + 1))  # right, q = 0 at θ = 0
+        Lf = self.inner_uv(n - np.arange(k + 1))  # left
+        B = np.stack([T[:, 0] * R[0, 0] / T[-1, 0], np.zeros(N + 1)], -1)  # bottom: the top's u spacing
+        xi = (np.arange(N + 1) / N)[:, None, None]
+        eta = (np.arange(k + 1) / k)[None, :, None]
+        G = ((1 - eta) * B[:, None] + eta * T[:, None] + (1 - xi) * Lf[None] + xi * R[None]
+             - ((1 - xi) * (1 - eta) * B[0] + xi * (1 - eta) * B[-1] + (1 - xi) * eta * T[0] + xi * eta * T[-1]))
+        G = 0.5 * (G + G[::-1] * np.array([-1.0, 1.0]))  # exact mirror symmetry: u = 0 on the middle line
+        G[:, 0, 1] = 0.0  # the symmetry line (no −0.0: atan2 would give −π)
+        G[:, k], G[N, :], G[0, :] = T, R, Lf
+        return G
 
     def params(self, uv: np.ndarray) -> np.ndarray:
         """(θ, s) (M, 2) of flattened points (u, v) (M, 2): θ = atan2(v, u) (0 at the pole),
@@ -459,6 +483,25 @@ def _min_angles(X: np.ndarray) -> np.ndarray:
         cos = np.sum(a * b, -1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
         out = np.minimum(out, np.arccos(np.clip(cos, -1.0, 1.0)))
     return out
+
+
+def _split_quads(G: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Triangles (2Q, 3) of the quads of a vertex-id grid G (P + 1, Q' + 1) that is mirror-symmetric
+    under p -> P − p: the quads of the half p ≥ P/2 (P even) take the diagonal that gives the
+    larger smallest angle on the points X (V, 3), the other half their mirror images."""
+    P, Q = G.shape[0] - 1, G.shape[1] - 1
+    p, q = np.meshgrid(np.arange(P // 2, P), np.arange(Q), indexing="ij")
+    p, q = p.ravel(), q.ravel()
+    d00, d10, d11, d01 = G[p, q], G[p + 1, q], G[p + 1, q + 1], G[p, q + 1]
+    split_a = np.minimum(_min_angles(X[np.stack([d00, d10, d11], 1)]), _min_angles(X[np.stack([d00, d11, d01], 1)]))
+    split_b = np.minimum(_min_angles(X[np.stack([d00, d10, d01], 1)]), _min_angles(X[np.stack([d10, d11, d01], 1)]))
+    use_a = split_a >= split_b
+    tris = []
+    for pp, a in ((p, use_a), (P - 1 - p, ~use_a)):  # the mirror image of 00–11 is 10–01
+        g = np.stack([G[pp, q], G[pp + 1, q], G[pp + 1, q + 1], G[pp, q + 1]], 1)  # (Q, 4)
+        for tt in (np.where(a[:, None], [0, 1, 2], [0, 1, 3]), np.where(a[:, None], [0, 2, 3], [1, 2, 3])):
+            tris.append(np.take_along_axis(g, tt, 1))
+    return np.concatenate(tris)
 
 
 @dataclass(frozen=True)
@@ -494,8 +537,8 @@ class CapLattice:
 def cap_lattice(geom: LungGeometry, res: LungResolution | str = "coarse") -> CapLattice:
     """The O-grid lattice: the (θ, s) lattice (checkerboard diagonals) up to ψ1, then the
     :class:`CapPatch` (each quad split along the diagonal that gives the larger smallest angle
-    on the midsurface, the corner quads through their corner; the left half mirrors the right,
-    so that the lattice is symmetric under x → −x)."""
+    on the midsurface; the half x < 0 mirrors the half x > 0, so that the lattice is symmetric
+    under x → −x)."""
     res = RESOLUTIONS[res] if isinstance(res, str) else res
     patch = geom.cap_patch(res)
     if patch is None:
@@ -512,33 +555,26 @@ def cap_lattice(geom: LungGeometry, res: LungResolution | str = "coarse") -> Cap
     c00, c10, c11, c01 = (ring_id(ci + a, cj + b) for a, b in ((0, 0), (1, 0), (1, 1), (0, 1)))
     ring_tris = np.concatenate([np.stack([c00, c10, np.where(flip, c01, c11)], 1),
                                 np.stack([np.where(flip, c10, c00), c11, c01], 1)])
-    # patch: logical grid (p, q); its boundary vertices are the ring's on ψ1
+    # the patch: the inner curve's n + 1 vertices, then the inner block's own
+    inner_id = nv_ring + np.arange(n + 1)
     G = -np.ones((N + 1, k + 1), np.int64)
-    G[:, k] = ring_id(n - k - np.arange(N + 1), j1)
-    G[N, :] = ring_id(np.arange(k + 1), j1)
-    G[0, :] = ring_id(n - np.arange(k + 1), j1)
-    inner = G < 0
-    G[inner] = nv_ring + np.arange(int(inner.sum()))
+    G[:, k] = inner_id[n - k - np.arange(N + 1)]
+    G[N, :] = inner_id[np.arange(k + 1)]
+    G[0, :] = inner_id[n - np.arange(k + 1)]
+    own = G < 0
+    G[own] = nv_ring + n + 1 + np.arange(int(own.sum()))
     guv = patch.grid_uv()
+    iuv = patch.inner_uv(np.arange(n + 1))
     params = np.concatenate([np.stack([th[I.ravel(order="F")], s[J.ravel(order="F")]], -1),
-                             patch.params(guv[inner])])
+                             patch.params(iuv), patch.params(guv[own])])
     uv = np.full(params.shape, np.nan)
-    uv[G.ravel()] = guv.reshape(-1, 2)
-    # patch quads: the right half (p ≥ N/2) picks its diagonals, the left half mirrors them
+    uv[ring_id(np.arange(n + 1), j1)] = patch.ring_uv(np.arange(n + 1))
+    uv[inner_id] = iuv
+    uv[G[own]] = guv[own]
     X = geom.surface(params, 0.0)
-    p, q = np.meshgrid(np.arange(N // 2, N), np.arange(k), indexing="ij")
-    p, q = p.ravel(), q.ravel()
-    d00, d10, d11, d01 = G[p, q], G[p + 1, q], G[p + 1, q + 1], G[p, q + 1]
-    split_a = np.minimum(_min_angles(X[np.stack([d00, d10, d11], 1)]), _min_angles(X[np.stack([d00, d11, d01], 1)]))
-    split_b = np.minimum(_min_angles(X[np.stack([d00, d10, d01], 1)]), _min_angles(X[np.stack([d10, d11, d01], 1)]))
-    # the corner quad has three vertices on the arc: its other diagonal would be a chord of it
-    use_a = (split_a >= split_b) | ((p == N - 1) & (q == k - 1))
-    ptris = []
-    for pp, qq, a in ((p, q, use_a), (N - 1 - p, q, ~use_a)):  # the mirror image of 00–11 is 10–01
-        g = np.stack([G[pp, qq], G[pp + 1, qq], G[pp + 1, qq + 1], G[pp, qq + 1]], 1)  # (Q, 4)
-        for tt in (np.where(a[:, None], [0, 1, 2], [0, 1, 3]), np.where(a[:, None], [0, 2, 3], [1, 2, 3])):
-            ptris.append(np.take_along_axis(g, tt, 1))
-    ptris = np.concatenate(ptris)
+    # the transition layer: quads (ring_i, ring_i+1, inner_i+1, inner_i), a grid mirror-symmetric in i
+    Gt = np.stack([ring_id(np.arange(n + 1), j1), inner_id], 1)[::-1]  # p = n − i: u increasing, like G
+    ptris = np.concatenate([_split_quads(Gt, X), _split_quads(G, X)])
     tris = np.concatenate([ring_tris, ptris])
     chart = np.concatenate([np.zeros(len(ring_tris), np.int64), np.ones(len(ptris), np.int64)])
     return CapLattice(params, uv, tris, chart, patch)
