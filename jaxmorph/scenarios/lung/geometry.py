@@ -29,13 +29,16 @@ inside one transport node of the epithelial boundary.
 
 The lattice (:func:`cap_lattice`): the (θ, s) grid for the tube and the cap up to a latitude line
 ψ1 (at or above the ROI's wall–top corner line, so the pleura/sides split stays a lattice line),
-and above it an O-grid patch (:class:`CapPatch`): a mapped half square in the flattened polar
-coordinates (u, v) = (π/2 − ψ)(cos θ, sin θ) of the ellipsoid's scaled unit sphere, its three arcs
-carrying the ψ1 ring's k, n_theta − 2k, k segments, its fourth side the symmetry line y = 0
-through the pole, and a grid line on θ = π/2. No meridians converge at the pole: every vertex has
-valence ≤ 8 and the cap's triangles no longer thin out towards the tip (coarse: smallest angle
-14° → 32°, tet mean ratio 0.18 → 0.25 for case 1). Node parameters stay (θ, s) everywhere (θ =
-atan2 in the scaled coordinates, 0 at the pole), so the profiles θ = 0, π, π/2 are node lines.
+and above it an O-grid patch (:class:`CapPatch`) in the flattened polar coordinates
+(u, v) = (π/2 − ψ)(cos θ, sin θ) of the ellipsoid's scaled unit sphere: one transition layer from
+the ψ1 ring to an inner curve, then a mapped half square whose three sides carry the curve's k,
+n_theta − 2k, k segments, its fourth side the symmetry line y = 0 through the pole, with a grid
+line on θ = π/2. No meridians converge at the pole: every vertex has valence ≤ 8 (the polar
+lattice's pole n_theta + 1) and the cap's triangles no longer thin out towards the tip (smallest
+angle above the wall–top corner, case 1, coarse/medium/fine: 14.0/10.8/7.4° polar, 35.4/34.5/33.6°
+O-grid; smallest tet mean ratio there 0.184/0.138/0.099 against 0.214/0.199/0.196). Node
+parameters stay (θ, s) everywhere (θ = atan2 in the scaled coordinates, 0 at the pole), so the
+profiles θ = 0, π, π/2 are node lines and ``surface(params, ζ)`` places every node.
 ``LungResolution(cap="polar")`` gives the former lattice (the (θ, s) grid up to the pole).
 """
 
