@@ -237,8 +237,8 @@ def test_axisymmetric_case_keeps_its_aspect_ratio_and_thin_shells_change_it_more
     assert float(prob.surface(u, 0.0)[tiny_model.pole, 1]) == 0.0
     assert not shell_self_intersection(prob, u, mirror_planes=[(1, 0.0)], warn=False).intersects
     # around each full ring of nodes on the cap above the wall–top corner (ψ1, the O-grid patch's
-    # boundary, among them) |u| varies by < 0.5 % (0.15 % here, the lattice's and the transport's
-    # own asymmetry; 0.2 % on the polar lattice, 0.02 % on the coarse meshes)
+    # boundary, among them) |u| varies by < 0.5 % (0.21 % here, at ψ1: the lattice's and the
+    # transport's own asymmetry; 0.22 % on the polar lattice, 0.03 % on either coarse lattice)
     g, P = tiny_model.geometry, np.asarray(tiny_model.shell_mesh.params)
     mag = np.linalg.norm(np.asarray(prob.surface(u, 0.0) - prob.reference_surface(0.0)), axis=1)
     n_ring = int(np.sum(np.abs(P[:, 1] - g.tube_length) <= 1e-9))
