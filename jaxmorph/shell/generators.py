@@ -18,8 +18,8 @@ from jaxtyping import Float
 from jaxmorph.mesh.quality import merge_points
 from jaxmorph.shell.mesh import TRI6_EDGES, ShellMesh
 
-__all__ = ["surface_from_map", "surface_from_params", "grid_coords", "lattice_tri6", "plate", "strip", "cylinder", "capped_tube", "hemisphere",
-           "cube_sphere"]
+__all__ = ["surface_from_map", "surface_from_params", "grid_coords", "lattice_tri6", "plate", "strip", "cylinder",
+           "capped_tube", "hemisphere", "cube_sphere"]
 
 
 def grid_coords(bounds, n, grading=None) -> np.ndarray:

@@ -358,8 +358,9 @@ class LungGeometry:
 #: flat (a circle's: the inner block's corner cells would flatten), its sides' distance from ψ1
 #: not much more than at the corners (the transition cells there would be long); and the transition
 #: layer's thickness at the corners, in ring-cell widths q1 π/n_theta. Both chosen by the smallest
-#: angle of the patch's triangles over TINY/coarse/medium/fine, cases 1 and 4 (29–36° at 0.2 and
-#: 0.6; 16–28° at 0.5 and a mean thickness of one width; 25–35° at 0.1 or 0.2 and 0.5–0.7)
+#: angle of the patch's triangles over TINY/coarse/medium/fine, cases 1 and 4 (the worst of the 8
+#: meshes: 29° at 0.2 and 0.6; 16° at 0.5 with a mean thickness of one width; 25–29° at 0.1–0.2
+#: and 0.5–0.7)
 _INNER_SQUARENESS = 0.2
 _CORNER_THICKNESS = 0.6
 
@@ -381,9 +382,10 @@ class CapPatch:
 
     Why not one Coons block bounded by ψ1 itself: at the corners θa its two sides form one smooth
     arc, the map's Jacobian vanishes there, and the corner cells flatten with refinement (the
-    smallest angle fell from 32° to 17.5° from coarse to fine; 33–36° with the layer). Edges are straight in (u, v),
-    except those along ψ1, which are the ring's arcs (midpoint at the mean θ); (u, v) → the sphere
-    (the azimuthal equidistant map) is smooth, the pole included.
+    smallest angle fell from 32° to 17.5° from coarse to fine; 33–36° with the layer).
+
+    Edges are straight in (u, v), except those along ψ1, which are the ring's arcs (midpoint at
+    the mean θ); (u, v) → the sphere (the azimuthal equidistant map) is smooth, the pole included.
 
     Attributes: j1 (index of ψ1 in the s lattice), s1 = ℓ + c ψ1 (µm), k, n_theta, and the
     tube length ℓ and cap height c (µm) that map q to s.
