@@ -332,8 +332,12 @@ class LungGeometry:
 
         k = ⌊(n_theta + 1)/4⌋ ring segments on each short side (n_theta − 2k, even, on the long
         one: the patch has a grid line on θ = π/2); ψ1 the lattice line at or above the wall–top
-        corner whose patch cells come nearest in area to the ring cells just below ψ1 (on the
-        scaled unit sphere: (π q1²/2)/(n_theta + (n_theta − 2k) k) against (π/n_theta) sin q1 Δψ).
+        corner whose patch cells come nearest in area to squares of the ring's row height Δψ
+        just below ψ1 (on the scaled unit sphere: (π q1²/2)/(n_theta + (n_theta − 2k) k) against
+        Δψ²). Not the ring cells' own area, (π/n_theta) sin q1 Δψ: the θ widths shrink towards
+        the pole, and that choice made the patch coarser than the rows it replaces (coarse, case 1
+        L 10: ψ1 45° instead of 54°, the flux's azimuthal noise around the axis 1.3 % instead of
+        0.45 %, q_tip 0.6 % instead of 0.35 % above fine).
         """
         res = RESOLUTIONS[res] if isinstance(res, str) else res
         if res.cap == "polar":
@@ -346,7 +350,7 @@ class LungGeometry:
         for j1 in range(i_corner, len(s) - 1):  # at least one polar row replaced; ψ1 ≥ ψ_corner
             q1 = 0.5 * np.pi - psi[j1]
             a_patch = 0.5 * np.pi * q1 ** 2 / (n + (n - 2 * k) * k)
-            a_ring = np.pi / n * np.sin(q1) * (psi[j1] - psi[j1 - 1])
+            a_ring = (psi[j1] - psi[j1 - 1]) ** 2
             score = abs(math.log(a_patch / a_ring))
             if best is None or score < best[0]:
                 best = (score, j1)
