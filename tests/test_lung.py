@@ -71,9 +71,9 @@ def test_the_o_grid_cap_has_no_pole_slivers(case):
     # the polar lattice: n_theta + 1 edges at the pole, its triangles' apex angle 180°/n_theta
     # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.6°; tets 0.184, 0.170)
     assert val0 == RESOLUTIONS["coarse"].n_theta + 1 and ang0 < 15.0 and q0 < 0.19
-    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 35°/31°, tets 0.214/0.200
+    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 34.5°/31.4°, tets 0.248/0.232
     # (the flattest now those of the thin first ρ layer over the tip, no longer slivers at the axis)
-    assert val <= 8 and ang > 25.0 and q > 0.19
+    assert val <= 8 and ang > 25.0 and q > 0.22
     patch = g.cap_patch("coarse")
     _, s, _, i_corner = g.grid(RESOLUTIONS["coarse"])
     assert patch.j1 >= i_corner and patch.s1 == s[patch.j1]  # ψ1: a lattice line at or above the corner
@@ -237,7 +237,7 @@ def test_axisymmetric_case_keeps_its_aspect_ratio_and_thin_shells_change_it_more
     assert float(prob.surface(u, 0.0)[tiny_model.pole, 1]) == 0.0
     assert not shell_self_intersection(prob, u, mirror_planes=[(1, 0.0)], warn=False).intersects
     # around each full ring of nodes on the cap above the wall–top corner (ψ1, the O-grid patch's
-    # boundary, among them) |u| varies by < 0.5 % (0.21 % here, at ψ1: the lattice's and the
+    # boundary, among them) |u| varies by < 0.5 % (0.14 % here, at ψ1: the lattice's and the
     # transport's own asymmetry; 0.22 % on the polar lattice, 0.03 % on either coarse lattice)
     g, P = tiny_model.geometry, np.asarray(tiny_model.shell_mesh.params)
     mag = np.linalg.norm(np.asarray(prob.surface(u, 0.0) - prob.reference_surface(0.0)), axis=1)

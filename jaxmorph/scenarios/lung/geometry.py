@@ -35,8 +35,8 @@ the ψ1 ring to an inner curve, then a mapped half square whose three sides carr
 n_theta − 2k, k segments, its fourth side the symmetry line y = 0 through the pole, with a grid
 line on θ = π/2. No meridians converge at the pole: every vertex has valence ≤ 8 (the polar
 lattice's pole n_theta + 1) and the cap's triangles no longer thin out towards the tip (smallest
-angle above the wall–top corner, case 1, coarse/medium/fine: 14.0/10.8/7.4° polar, 35.4/34.5/33.6°
-O-grid; smallest tet mean ratio there 0.184/0.138/0.099 against 0.214/0.199/0.196). Node
+angle above the wall–top corner, case 1, coarse/medium/fine: 14.0/10.8/7.4° polar, 34.5/34.5/33.6°
+O-grid; smallest tet mean ratio there 0.184/0.138/0.099 against 0.248/0.199/0.196). Node
 parameters stay (θ, s) everywhere (θ = atan2 in the scaled coordinates, 0 at the pole), so the
 profiles θ = 0, π, π/2 are node lines and ``surface(params, ζ)`` places every node.
 ``LungResolution(cap="polar")`` gives the former lattice (the (θ, s) grid up to the pole).
@@ -335,9 +335,9 @@ class LungGeometry:
         corner whose patch cells come nearest in area to squares of the ring's row height Δψ
         just below ψ1 (on the scaled unit sphere: (π q1²/2)/(n_theta + (n_theta − 2k) k) against
         Δψ²). Not the ring cells' own area, (π/n_theta) sin q1 Δψ: the θ widths shrink towards
-        the pole, and that choice made the patch coarser than the rows it replaces (coarse, case 1
-        L 10: ψ1 45° instead of 54°, the flux's azimuthal noise around the axis 1.3 % instead of
-        0.45 %, q_tip 0.6 % instead of 0.35 % above fine).
+        the pole, and that choice made the patch coarser than the rows it replaces (coarse, case 1:
+        ψ1 45° instead of 54°; at L 10 the flux's azimuthal noise around the axis 1.3 % instead of
+        0.45 %, at L 30 q_tip 0.6 % instead of 0.3 % above fine).
         """
         res = RESOLUTIONS[res] if isinstance(res, str) else res
         if res.cap == "polar":

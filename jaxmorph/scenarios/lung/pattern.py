@@ -14,8 +14,8 @@ Measure (documented, thresholds exposed):
   cross-section axis the split spots lie (θ* = 0 or π: x, the major axis; π/2: y).
 
 The thresholds are resolution-aware only in that the ring contrast must exceed the mesh's own
-azimuthal noise (for the axisymmetric case 1 at L = 10 µm, coarse/medium/fine: 1.3/0.4/0.1 % on
-the O-grid cap, whose patch holds the ring of maxima; 0.1/0.05/0.02 % along the rings of the
+azimuthal noise (for the axisymmetric case 1 at L = 10 µm, coarse/medium/fine: 0.45/0.44/0.14 %
+on the O-grid cap, whose patch holds the ring of maxima; 0.11/0.05/0.02 % along the rings of the
 polar lattice).
 """
 
