@@ -69,11 +69,11 @@ def test_the_o_grid_cap_has_no_pole_slivers(case):
     ang0, val0, q0 = _cap_quality(g, polar)
     ang, val, q = _cap_quality(g, "coarse")
     # the polar lattice: n_theta + 1 edges at the pole, its triangles' apex angle 180°/n_theta
-    # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.6°; tets 0.184, 0.170)
-    assert val0 == RESOLUTIONS["coarse"].n_theta + 1 and ang0 < 15.0 and q0 < 0.19
-    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 34.5°/31.4°, tets 0.248/0.232
-    # (the flattest now those of the thin first ρ layer over the tip, no longer slivers at the axis)
-    assert val <= 8 and ang > 25.0 and q > 0.22
+    # = 15° and the thinner ones next to them (case 1: 14.0°, case 4: 11.5°; tets 0.221, 0.221)
+    assert val0 == RESOLUTIONS["coarse"].n_theta + 1 and ang0 < 15.0
+    # the O-grid: the (θ, s) lattice's valences (4 and 8) everywhere, angles 30.2°/22.2° (the flattest
+    # now ring cells of the 14-row cap, 34.5°/31.4° with 10 rows), tets 0.300/0.264 (0.248/0.232)
+    assert val <= 8 and ang > 20.0 and q > 0.25 and q > q0
     patch = g.cap_patch("coarse")
     _, s, _, i_corner = g.grid(RESOLUTIONS["coarse"])
     assert patch.j1 >= i_corner and patch.s1 == s[patch.j1]  # ψ1: a lattice line at or above the corner

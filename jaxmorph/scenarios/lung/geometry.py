@@ -35,8 +35,9 @@ the ψ1 ring to an inner curve, then a mapped half square whose three sides carr
 n_theta − 2k, k segments, its fourth side the symmetry line y = 0 through the pole, with a grid
 line on θ = π/2. No meridians converge at the pole: every vertex has valence ≤ 8 (the polar
 lattice's pole n_theta + 1) and the cap's triangles no longer thin out towards the tip (smallest
-angle above the wall–top corner, case 1, coarse/medium/fine: 14.0/10.8/7.4° polar, 34.5/34.5/33.6°
-O-grid; smallest tet mean ratio there 0.184/0.138/0.099 against 0.248/0.199/0.196). Node
+angle above the wall–top corner, case 1, (12, 4, 10, 6)/medium/fine: 14.0/10.8/7.4° polar, 34.5/34.5/33.6°
+O-grid; smallest tet mean ratio there 0.184/0.138/0.099 against 0.248/0.199/0.196; the coarse default
+(12, 4, 14, 6): 30.2°, 0.300). Node
 parameters stay (θ, s) everywhere (θ = atan2 in the scaled coordinates, 0 at the pole), so the
 profiles θ = 0, π, π/2 are node lines and ``surface(params, ζ)`` places every node.
 ``LungResolution(cap="polar")`` gives the former lattice (the (θ, s) grid up to the pole).
@@ -91,7 +92,7 @@ class LungResolution:
 
     n_theta: int = 12
     n_tube: int = 4
-    n_cap: int = 10
+    n_cap: int = 14
     n_rho: int = 6
     rho_grading: float = 1.6
     #: "ogrid" (default): an O-grid patch over the pole (:class:`CapPatch`); "polar": the (θ, s)
@@ -111,7 +112,10 @@ class LungResolution:
 
 
 RESOLUTIONS = {
-    "coarse": LungResolution(12, 4, 10, 6),
+    # coarse: 14 cap rows (was 10) put the outline's widest nodes, just above the tube-cap
+    # junction, close enough to converge the aspect-ratio change to 0.2 % of fine (case 4,
+    # L 10 and 20; 1.1 % below with 10 rows); benchmarks/README.md, "the pole-free cap"
+    "coarse": LungResolution(12, 4, 14, 6),
     "medium": LungResolution(16, 5, 14, 8),
     "fine": LungResolution(24, 8, 20, 11),
 }
