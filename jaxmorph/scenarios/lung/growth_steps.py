@@ -363,6 +363,7 @@ def run_growth(params: LungParams, n_steps: int, out_dir=None, resume: bool = Fa
         g, tic = params.geometry, time.perf_counter()
         rec = {"name": name, "n_steps": n_steps, "inputs": inputs, "status": "running", "steps": []}
         model = LungModel(params)
+        rec.update(model.sizes())  # the p used (``inputs`` keeps order=None when the rule chose it)
         th = model.theta()
         check_growth(params, np.asarray(model.flux(th["D"], th["k"])), name)
         states = [initial_state(model)]
