@@ -96,7 +96,8 @@ def convergence(levels=("coarse", "medium", "fine"), case_list=(1, 4)) -> dict:
 
 def order(levels=("coarse", "medium", "fine"), orders=(2, 3, 4, 5), runs=((1, 20.0), (4, 10.0))) -> dict:
     from jaxmorph.scenarios.lung import run as lr
-    from jaxmorph.scenarios.lung.geometry import LungGeometry, epithelium_mesh
+    from jaxmorph.scenarios.lung.geometry import LungGeometry
+    from jaxmorph.scenarios.lung.meshes import epithelium_mesh
     from jaxmorph.scenarios.lung.model import LungParams
     from jaxmorph.shell import default_order
 
@@ -126,7 +127,7 @@ def _cap_quality(g, res) -> dict:
     import numpy as np
 
     from jaxmorph.mesh import cell_quality
-    from jaxmorph.scenarios.lung.geometry import epithelium_mesh, roi_mesh
+    from jaxmorph.scenarios.lung.meshes import epithelium_mesh, roi_mesh
 
     sh, roi = epithelium_mesh(g, res), roi_mesh(g, res)
     P, c, X = np.asarray(sh.params), np.asarray(sh.cells), np.asarray(sh.points)

@@ -16,8 +16,8 @@ from jaxmorph.mesh import box, cell_quality, check_mesh, to_quadratic
 from jaxmorph.metrics import surfaces_self_intersection
 from jaxmorph.scenarios.lung import run as lr
 from jaxmorph.scenarios.lung import shape as ls
-from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh, match_nodes,
-                                             roi_mesh)
+from jaxmorph.scenarios.lung.geometry import RESOLUTIONS, LungGeometry, LungResolution
+from jaxmorph.scenarios.lung.meshes import epithelium_mesh, match_nodes, roi_mesh
 from jaxmorph.scenarios.lung.model import LungModel, LungParams
 from jaxmorph.scenarios.lung.pattern import classify_flux, flux_on_shell
 from jaxmorph.transport import facet_quadrature, solve_diffusion

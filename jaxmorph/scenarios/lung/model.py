@@ -41,8 +41,8 @@ from jaxtyping import Array, Float
 from jaxmorph.arrays import broadcast_device, device_array
 from jaxmorph.errors import ParameterError
 from jaxmorph.materials import NeoHookean
-from jaxmorph.scenarios.lung.geometry import (RESOLUTIONS, LungGeometry, LungResolution, epithelium_mesh,
-                                              match_nodes, roi_mesh)
+from jaxmorph.scenarios.lung.geometry import RESOLUTIONS, LungGeometry, LungResolution
+from jaxmorph.scenarios.lung.meshes import epithelium_mesh, match_nodes, roi_mesh
 from jaxmorph.shell import default_order, fix, shell_problem, symmetry_plane
 from jaxmorph.solve import Continuation, NewtonOptions, solve
 from jaxmorph.solve.implicit import equilibrium

@@ -26,7 +26,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from jaxmorph.errors import ParameterError
-from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution, epithelium_mesh, match_nodes, roi_mesh
+from jaxmorph.scenarios.lung.geometry import LungGeometry, LungResolution
+from jaxmorph.scenarios.lung.meshes import epithelium_mesh, match_nodes, roi_mesh
 
 __all__ = ["FluxPattern", "classify_flux", "SINGLE_TOL", "RING_TOL", "flux_on_shell", "transition_L"]
 
