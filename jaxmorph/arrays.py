@@ -14,12 +14,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["is_traced", "device_array", "broadcast_device"]
+__all__ = ["is_traced", "array_module", "device_array", "broadcast_device"]
 
 
 def is_traced(*values) -> bool:
     """True if any of ``values`` (or a leaf of it) is a tracer of a JAX transformation."""
     return any(isinstance(leaf, jax.core.Tracer) for v in values for leaf in jax.tree_util.tree_leaves(v))
+
+
+def array_module(*values):
+    """``jax.numpy`` if any of ``values`` is traced (the result must stay differentiable), else
+    ``numpy`` (no XLA program)."""
+    return jnp if is_traced(*values) else np
 
 
 def device_array(value, dtype=None):

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxmorph.arrays import broadcast_device, is_traced
+from jaxmorph.arrays import array_module, broadcast_device
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import ParameterError
 
@@ -46,7 +46,7 @@ def lame_from_E_nu(E, nu):
     """(μ, Λ) from Young's modulus E and Poisson's ratio ν (3D / plane strain)."""
     check_positive("Young's modulus E", E)
     check_poisson(nu)
-    xp = jnp if is_traced(E, nu) else np  # numpy for concrete values: no XLA program (jaxmorph/arrays.py)
+    xp = array_module(E, nu)
     E = xp.asarray(E, dtype=np.float64)
     nu = xp.asarray(nu, dtype=np.float64)
     return E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))

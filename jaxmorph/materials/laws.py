@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxmorph.arrays import is_traced
+from jaxmorph.arrays import array_module
 from jaxmorph.elements.linalg3 import inv3
 from jaxmorph.materials.base import (
     Hyperelastic,
@@ -79,7 +79,7 @@ class NearlyIncompressibleNeoHookean(Hyperelastic):
     def from_E_nu(cls, E, nu) -> "NearlyIncompressibleNeoHookean":
         check_positive("Young's modulus E", E)
         check_poisson(nu)
-        xp = jnp if is_traced(E, nu) else np
+        xp = array_module(E, nu)
         E, nu = xp.asarray(E, np.float64), xp.asarray(nu, np.float64)
         return cls(E / (2 * (1 + nu)), E / (3 * (1 - 2 * nu)))
 

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxmorph.arrays import device_array, is_traced
+from jaxmorph.arrays import array_module, device_array
 
 __all__ = ["blend_isotropic", "pole_weight", "stretch_array", "frame_array"]
 
@@ -32,7 +32,7 @@ def pole_weight(points, pole, thickness) -> np.ndarray:
 
 def stretch_array(stretches, E: int, Q: int, T: int) -> Float[Array, "E P 3"]:
     """Stretch ratios (3,), (E, 3), (E, Q, 3), (E, P, 3) or (E, Q, T, 3) as (E, P = Q·T, 3)."""
-    xp = jnp if is_traced(stretches) else np  # numpy for concrete values: no XLA program
+    xp = array_module(stretches)
     s = xp.asarray(stretches, np.float64)
     if s.ndim == 1:
         s = xp.broadcast_to(s, (E, Q, T, 3))
