@@ -3,10 +3,16 @@
 Importing the package switches JAX to double precision (``jax_enable_x64``): growth problems at
 finite strain and the relative residuals of 1e-10 that the verification asks for need float64.
 It also turns on JAX's persistent compilation cache in ``~/.cache/jaxmorph/xla`` (see
-:mod:`jaxmorph.compilation_cache`; ``JAXMORPH_CACHE_DIR`` moves it, ``=off`` leaves it off).
+:mod:`jaxmorph.compilation_cache`; ``JAXMORPH_CACHE_DIR`` moves it, ``=off`` leaves it off), and
+on glibc fixes malloc's mmap threshold at 4 MiB so that large freed blocks go back to the system
+(:mod:`jaxmorph.malloc`; ``JAXMORPH_MMAP_THRESHOLD=off`` leaves malloc alone).
 """
 
-import jax as _jax
+from jaxmorph import malloc as _malloc
+
+_malloc.enable_default()  # before the large allocations of set-up and solve
+
+import jax as _jax  # noqa: E402
 
 _jax.config.update("jax_enable_x64", True)
 

@@ -16,7 +16,7 @@ MAX_LINES = 450
 #: bottom to top; a module may import from its own rank or below. ``inverse/`` installs as
 #: ``jaxmorph.inverse``; the root package ``jaxmorph`` is the facade on top.
 RANKS = [
-    ["errors", "compilation_cache", "io", "arrays"],
+    ["errors", "compilation_cache", "malloc", "io", "arrays"],
     ["elements"],
     ["mesh"],
     ["materials", "growth", "constraints"],

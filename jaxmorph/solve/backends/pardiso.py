@@ -174,8 +174,8 @@ class PardisoBackend(HostBackend):
       pattern stores every diagonal entry, which Pardiso needs for a symmetric matrix).
     * Phase 11 (METIS nested dissection, purely structural since scaling/matching are off)
       once per pattern, mtype and precision in use, phase 22 per new values, phase 33 per solve
-      (several right-hand sides in one call). The handles not in use have their factors freed
-      (phase 0); phase −1 frees everything when the backend is garbage collected (or
+      (several right-hand sides in one call). Before a factorisation the other handles have
+      their (stale) factors freed (phase 0); phase −1 frees everything when the backend is garbage collected (or
       :meth:`release`).
     * Threads: MKL's default, one per core (``MKL_NUM_THREADS`` overrides).
     """
@@ -229,11 +229,14 @@ class PardisoBackend(HostBackend):
 
     def _run(self, h: _PardisoHandle):
         h.analyse()
+        # the other handles' factors are of older values: free them before this factorisation
+        # allocates its own, not after (the cube's peak held a stale LDLᵀ and a new Cholesky:
+        # 847 -> 761 MiB, benchmarks/README.md "Memory")
+        for other in self._handles.values():
+            if other is not h:
+                other.free_factors()
         code = h.call(22)
         if code == 0:
-            for other in self._handles.values():
-                if other is not h:
-                    other.free_factors()
             self._active = h
         return code
 
