@@ -11,9 +11,14 @@ host solver) every later block below that size stays in the heap after it is fre
 (``mallopt(M_MMAP_THRESHOLD)``, which also stops it rising): a block that large costs one
 ``mmap``, negligible against filling it.
 
-``JAXMORPH_MMAP_THRESHOLD`` sets another size in bytes, ``off`` (or ``0``) leaves malloc alone;
-so does a ``MALLOC_MMAP_THRESHOLD_`` the process was started with (glibc's own setting wins), and
-any C library other than glibc.
+Compilation leaves its freed memory (LLVM's: ~200 MiB for the cube's solver) in small heap
+blocks that no threshold returns; :func:`trim` (``malloc_trim``), called by a host solver when it
+first analyses a pattern — right after the solver program was compiled — gives it back before the
+factorisation needs memory (cube, empty compilation cache: peak 1,000 -> ~800 MiB).
+
+``JAXMORPH_MMAP_THRESHOLD`` sets another size in bytes, ``off`` (or ``0``) leaves malloc alone
+(no threshold, no trim); so does a ``MALLOC_MMAP_THRESHOLD_`` the process was started with
+(glibc's own setting wins), and any C library other than glibc.
 """
 
 from __future__ import annotations
@@ -21,28 +26,38 @@ from __future__ import annotations
 import ctypes
 import os
 
-__all__ = ["DEFAULT_THRESHOLD", "enable_default", "set_mmap_threshold"]
+__all__ = ["DEFAULT_THRESHOLD", "enable_default", "set_mmap_threshold", "trim"]
 
 #: bytes; blocks at least this large are mmapped and returned to the system when freed
 DEFAULT_THRESHOLD = 4 * 2**20
 _M_MMAP_THRESHOLD = -3  # glibc <malloc.h>
 _OFF = {"0", "off", "none", "false", "no"}
+_enabled = False  # enable_default set the threshold: trim() may run
+
+
+def _glibc():
+    try:
+        libc = ctypes.CDLL(None)
+        libc.gnu_get_libc_version  # glibc only: its mallopt codes are the ones used here
+    except (OSError, AttributeError):
+        return None
+    return libc
 
 
 def set_mmap_threshold(nbytes: int) -> bool:
     """``mallopt(M_MMAP_THRESHOLD, nbytes)``; False where the C library has no such call."""
-    try:
-        libc = ctypes.CDLL(None)
-        mallopt = libc.mallopt
-        libc.gnu_get_libc_version  # glibc only: its mallopt codes are the ones used here
-    except (OSError, AttributeError):
+    libc = _glibc()
+    if libc is None:
         return False
+    mallopt = libc.mallopt
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(mallopt(_M_MMAP_THRESHOLD, int(nbytes)))
 
 
 def enable_default() -> int | None:
     """What ``import jaxmorph`` does; returns the threshold set (None: malloc left alone)."""
+    global _enabled
+    _enabled = False
     if "MALLOC_MMAP_THRESHOLD_" in os.environ:
         return None
     raw = os.environ.get("JAXMORPH_MMAP_THRESHOLD", "").strip().lower()
@@ -54,4 +69,16 @@ def enable_default() -> int | None:
         nbytes = DEFAULT_THRESHOLD  # a malformed value must not break the import
     if not 0 < nbytes <= 2**30:
         return None
-    return nbytes if set_mmap_threshold(nbytes) else None
+    _enabled = set_mmap_threshold(nbytes)
+    return nbytes if _enabled else None
+
+
+def trim() -> bool:
+    """``malloc_trim(0)``: free heap pages back to the system (a few ms); only where
+    :func:`enable_default` set the threshold."""
+    libc = _glibc() if _enabled else None
+    if libc is None:
+        return False
+    libc.malloc_trim.argtypes, libc.malloc_trim.restype = (ctypes.c_size_t,), ctypes.c_int
+    libc.malloc_trim(0)
+    return True

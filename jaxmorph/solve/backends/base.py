@@ -24,6 +24,7 @@ import threading
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from jaxmorph import malloc
 from jaxmorph.errors import JaxmorphError
 
 __all__ = ["LinearSolverError", "SingularMatrixError", "HostBackend", "variant"]
@@ -116,6 +117,9 @@ class HostBackend(abc.ABC):
     def analyze(self) -> None:
         """Run the symbolic analysis now (otherwise done by the first factorisation)."""
         if not self._analysed:
+            # the first solve on a pattern runs right after its program was compiled: give the
+            # compiler's freed memory back before the factorisation needs some (jaxmorph.malloc)
+            malloc.trim()
             self._analyze()
             self._analysed = True
 
