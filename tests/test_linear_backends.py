@@ -293,3 +293,19 @@ def test_pardiso_mixed_precision_falls_back_to_double():
     n_fact = be.factorizations
     be.solve(data, 2 * b)
     assert be.factorizations == n_fact and be.info()["double_fallbacks"] == 1
+
+
+@pytest.mark.skipif("pardiso" not in linear.BACKENDS, reason="MKL Pardiso not installed")
+def test_accuracy_stops_refinement_early():
+    """A solve with an ``accuracy`` (a Newton direction) meets it, with fewer refinement steps
+    of the float32 factors than the working-precision solve of the same system."""
+    A = elasticity_2d(24)
+    b = np.random.default_rng(7).standard_normal(A.shape[0])
+    steps = {}
+    for acc in (None, 1e-8):
+        be, data, A = _make("pardiso", A)
+        x = be.solve(data, b, accuracy=acc)
+        steps[acc] = be.info()["mixed_refinement_steps"]
+        assert _relres(A, x, b) <= (1e-8 if acc else 1e-13)
+        assert be._accuracy is None  # the setting lasts one solve
+    assert steps[1e-8] < steps[None], steps

@@ -28,7 +28,7 @@ __all__ = ["linear_solve", "symmetric_solve", "release"]
 
 
 def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray, b: np.ndarray,
-                rtol=None) -> np.ndarray:
+                rtol=None, accuracy: float | None = None) -> np.ndarray:
     """Host side of the callback. ``data`` (*bd, nnz), ``b`` (*bb, n) with broadcastable leading
     (vmap) dimensions; one matrix shared by a batch of right-hand sides is one multi-RHS solve."""
     solver = pattern.solver(name)
@@ -39,15 +39,15 @@ def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray
         if data.ndim == 1 and b.ndim == 1:
             return solver.solve(data, b, reuse=True, rtol=rtol)
     if data.ndim == 1 and b.ndim == 1:
-        return solver.solve(data, b, reuse=reuse)
+        return solver.solve(data, b, reuse=reuse, accuracy=accuracy)
     batch = np.broadcast_shapes(data.shape[:-1], b.shape[:-1])
     D = data.reshape(-1, pattern.nnz)
     B = np.broadcast_to(b, batch + b.shape[-1:]).reshape(-1, pattern.n)
     if D.shape[0] == 1:
-        x = solver.solve(D[0], np.ascontiguousarray(B.T), reuse=reuse).T
+        x = solver.solve(D[0], np.ascontiguousarray(B.T), reuse=reuse, accuracy=accuracy).T
     else:
         D = np.broadcast_to(data, batch + data.shape[-1:]).reshape(-1, pattern.nnz)
-        x = np.stack([solver.solve(d, bi, reuse=reuse) for d, bi in zip(D, B)])
+        x = np.stack([solver.solve(d, bi, reuse=reuse, accuracy=accuracy) for d, bi in zip(D, B)])
     return np.ascontiguousarray(x).reshape(batch + (pattern.n,))
 
 
@@ -67,7 +67,8 @@ def check_solver_name(name: str, pattern: SparsePattern | None = None) -> None:
 def _solve_target(args, rets, attrs) -> None:
     pattern = pattern_by_digest(attrs["pattern"])
     rtol = args[2] if len(args) > 2 else None
-    rets[0][...] = _host_solve(pattern, attrs["solver"], attrs["reuse"] == "1", args[0], args[1], rtol)
+    accuracy = float(attrs["accuracy"]) if attrs.get("accuracy") else None
+    rets[0][...] = _host_solve(pattern, attrs["solver"], attrs["reuse"] == "1", args[0], args[1], rtol, accuracy)
 
 
 def _held_target(args, rets, attrs) -> None:
@@ -79,7 +80,7 @@ hostcall.register("jaxmorph_held_solve", _held_target)
 
 
 def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
-                 reuse: bool = False, rtol=None) -> Float[Array, " n"]:
+                 reuse: bool = False, rtol=None, accuracy: float | None = None) -> Float[Array, " n"]:
     """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
 
     ``name``: ``"cg"`` for the JAX-native conjugate gradients, else a host backend name (or
@@ -90,6 +91,8 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     ``rtol`` (a traced scalar): an inexact solve suffices — refinement with the factors held
     from an earlier matrix until the relative residual is below it, refactorising only if that
     does not happen within a few steps (lagged-factor Newton).
+    ``accuracy`` (static): the relative residual that suffices from fresh factors (a Newton
+    direction; refinement of mixed-precision factors stops there), None: working precision.
     """
     if name == "cg":
         return cg_solve(pattern, data, b)
@@ -97,7 +100,8 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     out = jax.ShapeDtypeStruct(b.shape, jnp.float64)
     args = (data, b) if rtol is None else (data, b, jnp.asarray(rtol, jnp.float64))
     return hostcall.call("jaxmorph_linear_solve", out, *args, vmap_method="expand_dims",
-                         pattern=pattern.digest, solver=str(name), reuse="1" if (reuse or rtol is not None) else "0")
+                         pattern=pattern.digest, solver=str(name), reuse="1" if (reuse or rtol is not None) else "0",
+                         **({} if accuracy is None else {"accuracy": repr(float(accuracy))}))
 
 
 def held_solve(pattern: SparsePattern, name: str, b: Float[Array, " n"]) -> Float[Array, " n"]:

@@ -55,6 +55,11 @@ class NewtonOptions(eqx.Module):
     #: the factorisations of warm sweep points but not their time, and slowed the beam 1.6x
     #: (benchmarks/README.md, "lagged factors").
     forcing: float | None = eqx.field(static=True, default=None)
+    #: the relative residual each Newton direction is solved to from fresh factors (``None``:
+    #: working precision). Newton's own test sets the final accuracy; a direction accurate to
+    #: 1e-8 costs one refinement step of the float32 factors instead of 3-4 and changes no
+    #: iteration count (benchmarks/README.md, "Newton directions").
+    direction_rtol: float | None = eqx.field(static=True, default=1e-8)
 
 
 @eqx.filter_jit
@@ -90,7 +95,7 @@ def newton(problem, u0, t, opts: NewtonOptions = NewtonOptions(), r_ref=None):
         u, E, g, k = s["u"], s["E"], s["g"], s["k"]
         data = problem.hessian_values(u, t)
         if opts.forcing is None:
-            d = linear_solve(problem.pattern, opts.linear_solver, data, -g)
+            d = linear_solve(problem.pattern, opts.linear_solver, data, -g, accuracy=opts.direction_rtol)
         else:
             # superlinear: the forcing term falls with the residual (Eisenstat–Walker-like)
             eta = jnp.clip(jnp.linalg.norm(g) / jnp.where(r_scale > 0, r_scale, 1.0), 1e-13, opts.forcing)

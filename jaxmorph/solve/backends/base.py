@@ -18,7 +18,6 @@ Variants of a family differ by class data (:func:`variant`), never by overriding
 from __future__ import annotations
 
 import abc
-import hashlib
 import threading
 
 import numpy as np
@@ -43,10 +42,6 @@ class SingularMatrixError(JaxmorphError, ValueError):
     Typical causes: missing Dirichlet conditions (a rigid-body mode), an element that has
     collapsed, or a Newton iterate at a bifurcation point.
     """
-
-
-def _digest(data: np.ndarray) -> bytes:
-    return hashlib.sha1(data.tobytes()).digest()
 
 
 class HostBackend(abc.ABC):
@@ -75,10 +70,14 @@ class HostBackend(abc.ABC):
     check_solutions: bool = True
     #: inner iterations an inexact (lagged-factor) solve may take before it refactorises
     krylov_max_iter: int = 20
+    #: a solve with an ``accuracy`` (a Newton direction) stops refining once its relative
+    #: residual is below it and its backward error below this (well inside the check's limit)
+    accuracy_backward: float = 2e-11
 
     def __init__(self, pattern):
         self.pattern = pattern
-        self._key = None  # digest of the values factorised last (None: no factors held)
+        self._held = False  # whether factors are held (of the values in self._A)
+        self._accuracy = None  # the relative residual that suffices for the solve under way
         self._lock = threading.Lock()
         self._analysed = False
         self._A = None
@@ -137,19 +136,23 @@ class HostBackend(abc.ABC):
     def factorize(self, data: np.ndarray) -> None:
         """Factorise ``K(data)`` unless these values are the ones held."""
         data = np.ascontiguousarray(data, dtype=np.float64)
-        key = _digest(data)
-        if key != self._key:
-            self._key = None
+        if not self._holds(data):
+            self._held = False
             self._factorize(data)
-            self._key = key
+            self._held = True
             self.factorizations += 1
+
+    def _holds(self, data: np.ndarray) -> bool:
+        """Whether the factors held are of exactly these values (compared with the private
+        copy: a memory-speed pass, not a hash of the values)."""
+        return bool(self._held) and data.shape == self._A.data.shape and np.array_equal(data, self._A.data)
 
     def release(self) -> None:
         """Free the analysis and factors now (also done on garbage collection)."""
         self._free()
         self._A = None
         self._analysed = False
-        self._key = None
+        self._held = False
 
     def info(self) -> dict:
         """Diagnostics of the last factorisation (for benchmarks and logs)."""
@@ -178,14 +181,15 @@ class HostBackend(abc.ABC):
         """Solve with the matrix factorised last (its checked solve: refinement repairs
         perturbed pivots of an indefinite LDLᵀ); NaN if none is held, or if it fails."""
         with self._lock:
-            if self._key is None:
+            if not self._held:
                 return np.full(np.shape(b), np.nan)
             try:
                 return np.asarray(self._solve(np.asarray(b, np.float64)), dtype=np.float64)
             except _FAILURES:
                 return np.full(np.shape(b), np.nan)
 
-    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False, rtol: float | None = None) -> np.ndarray:
+    def solve(self, data: np.ndarray, b: np.ndarray, reuse: bool = False, rtol: float | None = None,
+              accuracy: float | None = None) -> np.ndarray:
         """Solve ``K(data) x = b`` for one right-hand side (n,) or several (n, m).
 
         With ``reuse``, a factorisation of *other* values is kept and used as a preconditioner
@@ -194,6 +198,9 @@ class HostBackend(abc.ABC):
         by the last, tiny step); only if refinement stalls is ``K(data)`` factorised. ``rtol``
         (with ``reuse``): the relative residual that suffices — an inexact Newton direction
         (lagged factors) — reached within a few refinement steps or else refactorised.
+        ``accuracy``: refinement of the fresh factors' solution may stop at this relative
+        residual (a Newton direction: Newton's own test decides the final accuracy) instead of
+        at working precision (mixed-precision factors then need 1 refinement step, not 3-4).
         """
         b = np.asarray(b, dtype=np.float64)
         data = np.ascontiguousarray(data, dtype=np.float64)
@@ -201,8 +208,9 @@ class HostBackend(abc.ABC):
             # One convention for failure: a singular or unsolvable tangent returns NaN (the
             # reason is kept in ``last_error``); Newton then stops with status NOT_FINITE and
             # ``solve`` raises ConvergenceError instead of continuing on a wrong direction.
+            self._accuracy = accuracy
             try:
-                if reuse and self._key is not None:
+                if reuse and self._held:
                     x = self._refine(data, b) if rtol is None else \
                         self._krylov(data, b, rtol=max(float(rtol), 1e-13))
                     if x is not None:
@@ -211,8 +219,19 @@ class HostBackend(abc.ABC):
                 return np.asarray(self._solve(b), dtype=np.float64)
             except _FAILURES as exc:
                 self.last_error = f"{type(exc).__name__}: {exc}"
-                self._key = None
+                self._held = False
                 return np.full(b.shape, np.nan)
+            finally:
+                self._accuracy = None
+
+    def _good_enough(self, r, b, eta: float) -> bool:
+        """A solve with an ``accuracy`` may stop refining: relative residual and backward error
+        small enough."""
+        if self._accuracy is None or eta > self.accuracy_backward:
+            return False
+        bn = np.linalg.norm(b, axis=0)
+        rel = np.linalg.norm(r, axis=0) / np.where(bn > 0, bn, 1.0)
+        return bool(np.max(rel) <= self._accuracy)
 
     def _check(self, x, b):
         """Refine if needed, then reject a solution that is not finite, whose normwise backward
@@ -231,7 +250,7 @@ class HostBackend(abc.ABC):
             r = b - A @ x
             denom = anorm * np.max(np.abs(x), axis=0) + binf
             eta = float(np.max(np.max(np.abs(r), axis=0) / np.where(denom > 0, denom, 1.0)))
-            if eta <= self.refine_above or step == self.max_refine:
+            if eta <= self.refine_above or step == self.max_refine or self._good_enough(r, b, eta):
                 break
             x = x + self._apply_factors(r)
             self.refinement_steps += 1
@@ -267,7 +286,7 @@ class HostBackend(abc.ABC):
         held factors are too far from K(data) and it is time to refactorise."""
         if b.ndim != 1:
             return None
-        if _digest(data) == self._key:
+        if self._holds(data):
             return np.asarray(self._solve(b), dtype=np.float64)
         A = self.pattern.csr(data)
         n = self.pattern.n
@@ -291,7 +310,7 @@ class HostBackend(abc.ABC):
         whatever the conditioning); a stall is accepted at ``stalled_ok`` (round-off floor of
         an ill-conditioned K), else None: the held factors are too far from K(data)."""
         x = np.asarray(self._solve(b), dtype=np.float64)
-        if _digest(data) == self._key:
+        if self._holds(data):
             return x
         A = self.pattern.csr(data)
         anorm = float(abs(A).sum(axis=1).max()) if self.pattern.nnz else 0.0

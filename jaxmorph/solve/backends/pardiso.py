@@ -283,7 +283,8 @@ class PardisoBackend(HostBackend):
         for _ in range(self.mixed_max_steps):
             r = b - A @ x
             eta = float(np.max(np.max(np.abs(r), axis=0) / (anorm * np.max(np.abs(x), axis=0) + binf + 1e-300)))
-            if eta <= self.mixed_target or (not eta < 0.5 * last and eta <= self.mixed_stall_ok):
+            if eta <= self.mixed_target or (not eta < 0.5 * last and eta <= self.mixed_stall_ok) \
+                    or self._good_enough(r, b, eta):
                 return x
             if not (eta < 0.5 * last and np.isfinite(eta)):
                 break  # stalled: κ is too large for float32 factors
