@@ -37,10 +37,12 @@ OUTCOME_TEXT = {REACHED: "reached full growth", STEP_TOO_SMALL: "continuation st
 
 
 def _lerp(a, b, s):
-    """Float leaves of ``a`` and ``b`` interpolated (exactly ``a``'s where they are equal)."""
+    """Float leaves of ``a`` and ``b`` interpolated (exactly ``a``'s where they are equal). A
+    leaf that is the same array (or tracer) in both — every leaf of the cold path's
+    ``Homotopy(P, P)`` — is passed through, not recomputed as ``x + s (x − x)`` in every energy."""
     pa, static = eqx.partition(b, eqx.is_inexact_array)
     p0, _ = eqx.partition(a, eqx.is_inexact_array)
-    return eqx.combine(jax.tree.map(lambda x, y: x + s * (y - x), p0, pa), static)
+    return eqx.combine(jax.tree.map(lambda x, y: x if x is y else x + s * (y - x), p0, pa), static)
 
 
 class Homotopy(EnergyProblem):
@@ -132,6 +134,10 @@ class Start(eqx.Module):
         return cls(problem, jnp.zeros(problem.n_free), jnp.asarray(False), jnp.asarray(False))
 
 
+#: the half-width of the central difference of ∂r/∂s in the predictor (path parameter units)
+PREDICTOR_DS = 1e-4
+
+
 def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions, held=False):
     """Euler predictor ``u + ds · du/ds`` with ``K du/ds = −∂r/∂s`` at the converged (u, s),
     shortened until no element inverts (``u`` itself if the tangent is singular).
@@ -140,7 +146,12 @@ def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions, held=False):
     ended at u): K is replaced by the matrix factorised last — Newton's last iterate, a tiny step
     from u — with no assembly (a predictor needs only first-order accuracy); else, or where no
     factors are held, K(u) is assembled."""
-    g_s = jax.jvp(lambda s_: jax.grad(path.energy)(u, s_), (s,), (jnp.ones_like(s),))[1]
+    # ∂r/∂s by a central difference of the gradient, both sides in one batched copy of the
+    # gradient program: the forward-over-reverse jvp it replaces was a tenth of the solver's
+    # HLO, and a predictor needs first-order accuracy only (relative error ~h² + 1e-16/h ≈ 1e-8)
+    h = PREDICTOR_DS
+    g_pm = jax.vmap(lambda s_: jax.grad(path.energy)(u, s_))(jnp.stack([s + h, s - h]))
+    g_s = (g_pm[0] - g_pm[1]) / (2.0 * h)
 
     def assembled(_):
         return linear_solve(path.pattern, opts.linear_solver, path.hessian_values(u, s), -g_s, reuse=True)
