@@ -7,14 +7,14 @@ system on ``free``; smaller ones come from the heap, which rarely shrinks. The t
 freed a few 10–50 MB temporaries (building a pattern, a scatter index, the CSR copies of the
 host solver) every later block below that size stays in the heap after it is freed. On the
 46,875-DOF growth cube that left ~130 MiB of dead heap in the solve's peak (benchmarks/README.md,
-"Memory"). :func:`enable_default`, run by ``import jaxmorph``, fixes the threshold at 4 MiB
+"Memory at FEniCSx's on the cube"). :func:`enable_default`, run by ``import jaxmorph``, fixes the threshold at 4 MiB
 (``mallopt(M_MMAP_THRESHOLD)``, which also stops it rising): a block that large costs one
 ``mmap``, negligible against filling it.
 
 Compilation leaves its freed memory (LLVM's: ~200 MiB for the cube's solver) in small heap
 blocks that no threshold returns; :func:`trim` (``malloc_trim``), called by a host solver when it
 first analyses a pattern — right after the solver program was compiled — gives it back before the
-factorisation needs memory (cube, empty compilation cache: peak 1,000 -> ~800 MiB).
+factorisation needs memory (cube, empty compilation cache: peak 975 -> 786 MiB).
 
 ``JAXMORPH_MMAP_THRESHOLD`` sets another size in bytes, ``off`` (or ``0``) leaves malloc alone
 (no threshold, no trim); so does a ``MALLOC_MMAP_THRESHOLD_`` the process was started with

@@ -231,7 +231,7 @@ class PardisoBackend(HostBackend):
         h.analyse()
         # the other handles' factors are of older values: free them before this factorisation
         # allocates its own, not after (the cube's peak held a stale LDLᵀ and a new Cholesky:
-        # 847 -> 761 MiB, benchmarks/README.md "Memory")
+        # 848 -> 761 MiB, benchmarks/README.md "Memory at FEniCSx's on the cube")
         for other in self._handles.values():
             if other is not h:
                 other.free_factors()
