@@ -147,7 +147,7 @@ def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions, held=False):
     from u — with no assembly (a predictor needs only first-order accuracy); else, or where no
     factors are held, K(u) is assembled."""
     # ∂r/∂s by a central difference of the gradient, both sides in one batched copy of the
-    # gradient program: the forward-over-reverse jvp it replaces was a tenth of the solver's
+    # gradient program: the forward-over-reverse jvp it replaces was ~8 % of the solver's
     # HLO, and a predictor needs first-order accuracy only (relative error ~h² + 1e-16/h ≈ 1e-8)
     h = PREDICTOR_DS
     g_pm = jax.vmap(lambda s_: jax.grad(path.energy)(u, s_))(jnp.stack([s + h, s - h]))

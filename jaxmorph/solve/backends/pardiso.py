@@ -175,8 +175,8 @@ class PardisoBackend(HostBackend):
     * Phase 11 (METIS nested dissection, purely structural since scaling/matching are off)
       once per pattern, mtype and precision in use, phase 22 per new values, phase 33 per solve
       (several right-hand sides in one call). Before a factorisation the other handles have
-      their (stale) factors freed (phase 0); phase −1 frees everything when the backend is garbage collected (or
-      :meth:`release`).
+      their (stale) factors freed (phase 0); phase −1 frees everything when the backend is
+      garbage collected (or :meth:`release`).
     * Threads: MKL's default, one per core (``MKL_NUM_THREADS`` overrides).
     """
 
