@@ -16,7 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
@@ -28,27 +27,28 @@ def main():
     ap.add_argument("--resolution", default="coarse")
     ap.add_argument("--target-resolution", default="medium")
     args = ap.parse_args()
-    from jaxmorph.inverse.fit import fit, metric_residual, shape_residual
-    from jaxmorph.inverse.models import Stomach3DForward
-    from jaxmorph.inverse.params import StretchParams
+    from jaxmorph.inverse.fit import fit
     from jaxmorph.inverse.targets import Target
+    from jaxmorph.models import stomach3d
     from jaxmorph.io import atomic_write_json, environment
     from jaxmorph.scenarios.stomach import Stomach3DParams
 
     out = dict(environment=environment())
     lam_true = np.array([1 / 1.2, 1.0, 1.2])
     t0 = time.perf_counter()
-    fine = Stomach3DForward(params=Stomach3DParams(resolution=args.target_resolution))
-    x_fine, ok = fine.state(jnp.asarray(lam_true))
-    assert bool(ok)
-    target = np.asarray(x_fine)[fine.surface_nodes]
+    left = ("left:lR", "left:lh", "left:lz")
+    fine = stomach3d(params=Stomach3DParams(resolution=args.target_resolution))
+    th = dict(zip(left, lam_true))
+    u, st = fine.solve(th)
+    assert bool(st.converged)
+    target = np.asarray(fine.deformed(th, u))[fine.surface_nodes]
     t_target = time.perf_counter() - t0
     print(f"target: {len(target)} surface points from {fine.mesh.n_points * 3} DOFs in {t_target:.1f} s", flush=True)
 
-    coarse = Stomach3DForward(params=Stomach3DParams(resolution=args.resolution))
-    P = StretchParams(free={"left": ("lR", "lh", "lz")})
-    rep = fit(coarse, P, shape_residual(coarse, target), method="gauss-newton", max_steps=30)
-    lam = np.array(rep["best"]["stretches"]["left"])
+    coarse = stomach3d(params=Stomach3DParams(resolution=args.resolution))
+    ones = dict.fromkeys(left, 1.0)
+    rep = fit(coarse, target, list(left), start=ones, method="gauss-newton", max_steps=30)
+    lam = np.array([rep["parameters"][n]["value"] for n in left])
     err = np.abs(lam - lam_true) / lam_true
     out["recovery"] = dict(lambda_true=lam_true.tolist(), lambda_fit=lam.tolist(), rel_error=err.tolist(),
                            max_rel_error=float(err.max()), within_2_percent=bool(err.max() <= 0.02),
@@ -62,12 +62,12 @@ def main():
     atomic_write_json(HERE / "results" / "fit.json", out)
 
     targets = [Target("endoderm_ratio", 0.7), Target("mesoderm_ratio", 0.9)]
-    rep = fit(coarse, P, metric_residual(coarse, targets), method="gauss-newton", max_steps=30)
+    rep = fit(coarse, targets, list(left), start=ones, method="gauss-newton", max_steps=30)
     m = rep["metrics"]
     out["width_ratios"] = dict(targets={t.metric: t.value for t in targets},
                                fitted={k: m[k] for k in ("endoderm_ratio", "mesoderm_ratio", "bending_angle")},
                                max_abs_error=float(max(abs(m[t.metric] - t.value) for t in targets)),
-                               lambda_fit=rep["best"]["stretches"]["left"], stop=rep["best"]["stop"],
+                               lambda_fit=[rep["parameters"][n]["value"] for n in left], stop=rep["best"]["stop"],
                                steps=len(rep["best"]["loss_history"]) - 1, solver_calls=rep["total_solver_calls"],
                                seconds=rep["total_seconds"], identifiability=rep["identifiability"])
     print(out["width_ratios"], flush=True)

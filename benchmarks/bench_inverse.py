@@ -55,11 +55,17 @@ def _median_time(f, repeat=5):
     return float(np.median(ts)), [float(t) for t in ts]
 
 
-def _model(resolution, names=("lR", "lh", "lz")):
-    from jaxmorph.inverse.models import make_model
-    from jaxmorph.scenarios.stomach import Stomach3DParams
+def _model(resolution):
+    from jaxmorph.models import stomach3d
 
-    return make_model("stomach3d", names=names, params=Stomach3DParams(resolution=resolution))
+    return stomach3d(resolution)
+
+
+LEFT = ("left:lR", "left:lh", "left:lz")
+
+
+def _theta(names, vec):
+    return {n: vec[i] for i, n in enumerate(names)}
 
 
 def part_gradient(args):
@@ -68,8 +74,8 @@ def part_gradient(args):
 
     model = _model(args.resolution)
     theta = jnp.asarray([1 / 1.2, 1.0, 1.2])
-    fwd = jax.jit(lambda th: model.metrics(th)["bending_angle"])
-    grad = jax.jit(jax.grad(lambda th: model.metrics(th)["bending_angle"]))
+    fwd = jax.jit(lambda th: model.metrics(_theta(LEFT, th))["bending_angle"])
+    grad = jax.jit(jax.grad(lambda th: model.metrics(_theta(LEFT, th))["bending_angle"]))
     t_f, ts_f = _median_time(lambda: fwd(theta))
     t_g, ts_g = _median_time(lambda: grad(theta))
     return dict(dofs=int(model.mesh.n_points * 3), forward_s=t_f, forward_plus_gradient_s=t_g,
@@ -83,8 +89,9 @@ def part_loop(args):
     from jaxmorph.inverse.sweep import parse_grid
 
     names, pts = parse_grid(GRID)
-    model = _model(args.resolution, names)
-    f = jax.jit(model.metrics)
+    model = _model(args.resolution)
+    names = [model.canonical(n) for n in names]
+    f = jax.jit(lambda p: model.metrics(_theta(names, p)))
     jax.block_until_ready(f(jnp.asarray(pts[0])))  # compilation excluded
     t0 = time.perf_counter()
     ok = 0
@@ -126,22 +133,22 @@ def part_sweep(args):
 def part_fit(args):
     import jax.numpy as jnp
 
-    from jaxmorph.inverse.fit import fit, metric_residual
-    from jaxmorph.inverse.params import parse_param_spec
+    from jaxmorph.inverse.fit import fit
     from jaxmorph.inverse.targets import Target
 
     model = _model(args.resolution)
     lam = (0.88, 1.05, 1.15)
-    m = model.metrics(jnp.asarray(lam))
+    m = model.metrics(_theta(LEFT, jnp.asarray(lam)))
     targets = [Target(k, float(m[k]), 1.0) for k in ("endoderm_ratio", "mesoderm_ratio", "bending_angle")]
-    res = metric_residual(model, targets)
-    P = parse_param_spec("left:lR,lh,lz")
     runs = []
     for _ in range(2):
         t0 = time.perf_counter()
-        rep = fit(model, P, res, method="gauss-newton", max_steps=40, progress=None)
+        # from λ = 1 (the start the old inverse side always took)
+        rep = fit(model, targets, list(LEFT), start=dict.fromkeys(LEFT, 1.0), method="gauss-newton", max_steps=40,
+                  progress=None)
         sec = time.perf_counter() - t0
-        err = float(np.max(np.abs(np.asarray(rep["best"]["stretches"]["left"]) / np.asarray(lam) - 1)))
+        got = [rep["parameters"][n]["value"] for n in LEFT]
+        err = float(np.max(np.abs(np.asarray(got) / np.asarray(lam) - 1)))
         runs.append(dict(seconds=sec, solver_calls=rep["total_solver_calls"], max_rel_error=err,
                          steps=len(rep["best"]["loss_history"]) - 1, stop=rep["best"]["stop"],
                          loss=rep["best"]["loss"]))

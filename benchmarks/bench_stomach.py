@@ -37,7 +37,7 @@ def convergence(levels=("level1", "level2", "level3"), scenario="fig4.22") -> di
     rows = []
     for lev in levels:
         t0 = time.perf_counter()
-        model = stomach.Stomach3DModel(stomach.Stomach3DParams(resolution=lev))
+        model = stomach.stomach3d(params=stomach.Stomach3DParams(resolution=lev))
         setup = time.perf_counter() - t0
         r = s3.run_scenario(scenario, model, progress=print)
         res = model.params.mesh_resolution()

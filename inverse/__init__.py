@@ -1,5 +1,6 @@
-"""Inverse problems on jaxmorph equilibria: parameterisations, targets and losses, gradient-based
-fitting (optax), normalised sensitivities and path-following, resumable parameter sweeps on Dask.
+"""Inverse problems on any :class:`jaxmorph.model.Model`: parameter vectors over any of its names,
+targets and losses, gradient-based fitting, normalised sensitivities and path-following,
+resumable parameter sweeps on Dask.
 
 Every gradient here flows through :func:`jaxmorph.solve.implicit.equilibrium` (implicit
 differentiation, one adjoint solve per gradient).
@@ -8,7 +9,10 @@ The folder ``inverse/`` at the top of the repository installs as ``jaxmorph.inve
 (``pyproject.toml``'s package-dir), so importing it imports ``jaxmorph`` first (float64).
 """
 
-from jaxmorph.inverse.params import StretchParams, parse_param_spec
-from jaxmorph.inverse.sweep import parse_grid, read_results, run_sweep
+from jaxmorph.inverse.fit import fit
+from jaxmorph.inverse.params import ParameterVector, parameter_vector
+from jaxmorph.inverse.sensitivity import sensitivity_matrix
+from jaxmorph.inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep
 
-__all__ = ["StretchParams", "parse_param_spec", "parse_grid", "read_results", "run_sweep"]
+__all__ = ["fit", "ParameterVector", "parameter_vector", "sensitivity_matrix", "ModelSpec", "parse_grid",
+           "read_results", "run_sweep"]

@@ -5,15 +5,37 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from jaxmorph.cli_args import finite, integer, positive, start_run
 
 
 def _check_model_args(args) -> None:
     """The model's own arguments, checked before anything is built (ParameterError)."""
-    if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach import Stomach3DParams
+    from jaxmorph.errors import ParameterError
 
-        Stomach3DParams(resolution=args.resolution).mesh_resolution()
+    name = str(args.model)
+    if args.scenario is not None:
+        from jaxmorph.scenarios.stomach import resolve_scenario
+
+        resolve_scenario(args.scenario)
+    if name.endswith(".toml"):
+        if args.resolution is not None or args.scenario is not None:
+            raise ParameterError("--resolution and --scenario belong to the built-in models, not to a model file")
+        return
+    from jaxmorph.models import NAMES
+
+    if name not in NAMES:
+        raise ParameterError(f"unknown --model {name!r}; known: {', '.join(NAMES)}, or a model file (.toml)")
+    if args.scenario is not None and name != "stomach3d":
+        raise ParameterError("--scenario belongs to --model stomach3d")
+    if name == "stomach3d":
+        from jaxmorph.scenarios.stomach import Stomach3DParams, resolve_scenario
+
+        Stomach3DParams(resolution=args.resolution or "coarse").mesh_resolution()
+        resolve_scenario(args.scenario or "fig4.22")
+    elif name == "bilayer2d" and args.resolution is not None:
+        raise ParameterError("--resolution does not apply to --model bilayer2d")
 
 
 def _check_out(args) -> Path:
@@ -22,18 +44,33 @@ def _check_out(args) -> Path:
     return prepare_output_dir(args.out, "--out")
 
 
-def _model(args, names):
-    from jaxmorph.inverse.models import make_model
-
-    kw = {}
-    if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach import Stomach3DParams
-
-        kw["params"] = Stomach3DParams(resolution=args.resolution)
-    return make_model(args.model, names=names, **kw)
+def _model_options(args) -> dict:
+    name = str(args.model)
+    if name.endswith(".toml") or name == "bilayer2d":
+        return {}
+    return {"resolution": args.resolution} | ({"scenario": args.scenario} if name == "stomach3d" else {})
 
 
-def cmd_fit(args) -> int:
+def _assignments(texts, what: str) -> dict:
+    from jaxmorph.model import parse_assignments
+
+    return parse_assignments(texts) if texts else {}
+
+
+def _model(args):
+    """The model of ``--model`` with the defaults of ``--set`` (names and values checked)."""
+    from jaxmorph.models import build
+
+    model = build(args.model, **_model_options(args))
+    values = _assignments(args.set, "--set")
+    return model.replace(values) if values else model
+
+
+def _fmt(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
+
+
+def cmd_fit(args) -> int:  # noqa: C901
     """Fit, write ``fit.json`` and print every parameter with its uncertainty, the weak and
     undetermined directions and a per-target table. Returns 0 for a converged fit, 1 otherwise
     (the last printed line says which, and why it stopped). Arguments and the target file are
@@ -42,8 +79,9 @@ def cmd_fit(args) -> int:
 
     import numpy as np
 
-    from jaxmorph.inverse.fit import fit, metric_residual, shape_residual
-    from jaxmorph.inverse.params import COMPONENTS, parse_param_spec
+    from jaxmorph.inverse.fit import default_params, fit
+    from jaxmorph.inverse.params import parameter_vector
+    from jaxmorph.model import check_known, parse_names
     from jaxmorph.inverse.targets import load_target, shape_summary, target_table
     from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
@@ -55,20 +93,30 @@ def cmd_fit(args) -> int:
         raise ParameterError(f"fit: --starts must be ≥ 1, got {args.starts}")
     if not (math.isfinite(lr) and lr > 0):
         raise ParameterError(f"fit: --lr must be a finite number > 0, got {lr}")
-    params = parse_param_spec(args.params, volume_conserving=args.volume_conserving,
-                              bounds=tuple(args.bounds) if args.bounds else None)
-    if len(params.free) != 1:
-        raise ParameterError("fit: give the free stretch ratios of one group, e.g. left:lR,lh,lz")
-    group = next(iter(params.free))
     _check_model_args(args)
     # the target is read and checked before the (slow) model is built
-    kind, target, note = load_target(Path(args.target), dim={"stomach3d": 3, "bilayer2d": 2}.get(args.model))
+    dim = {"stomach3d": 3, "bilayer2d": 2, "stomach2d": 2}.get(str(args.model))
+    kind, target, note = load_target(Path(args.target), dim=dim)
     out = _check_out(args)
+    model = _model(args)
+    names = check_known(model, parse_names(args.params)) if args.params else default_params(model)
+    start = {model.canonical(k): v for k, v in _assignments(args.start, "--start").items()}
+    model.complete(start)
+    not_fitted = sorted(set(start) - set(names))
+    if not_fitted:
+        raise ParameterError(f"fit: --start names {', '.join(not_fitted)}, which --params does not fit; "
+                             f"use --set for fixed values")
+    pv = parameter_vector(model, names, args.volume_conserving, tuple(args.bounds) if args.bounds else None,
+                          values=start)
+    base = {n: model.value(n, start) for n in pv.free}
+    pv.z_from(base)  # a start outside the bounds is refused here
+    if kind == "shape" and model.surface_nodes is None:
+        raise ParameterError(f"fit: a shape target needs a model with an outer surface; --model {args.model} has none")
     start_run(args)
     print(f"[fit] target: {note}")
-    model = _model(args, ("lR", "lh", "lz"))
+    print(f"[fit] model {args.model}: fitting {', '.join(names)}" + (f" from {start}" if start else ""))
     if kind == "metrics":
-        residual = metric_residual(model, target)
+        residual = target
     else:
         print(f"[fit] model surface: {len(model.surface_nodes)} nodes")
         if "whole boundary" in note:
@@ -76,16 +124,19 @@ def cmd_fit(args) -> int:
                   f"is compared by its surface nodes only: boundary parts the model's surface lacks (an inner "
                   f"wall, cut or symmetry planes) bias the fit; give the outer surface as a point cloud or a "
                   f"mesh file with an 'outer' facet set")
-        residual = shape_residual(model, target)
-    starts = [{group: (1.0, 1.0, 1.0)}]
+        residual = np.asarray(target)
+    starts = [dict(start)]
     rng = np.random.default_rng(0)
     for _ in range(args.starts - 1):
-        starts.append({group: tuple(float(v) for v in np.exp(rng.uniform(-0.15, 0.15, 3)))})
+        z = np.asarray(pv.z_from(base)) + rng.uniform(-0.15, 0.15, pv.size)
+        starts.append({n: np.asarray(v).tolist() for n, v in pv.theta(z).items() if n in pv.free})
     t0 = time.perf_counter()
-    rep = fit(model, params, residual, initial=starts, method=args.method, max_steps=args.max_steps, lr=lr,
-              group=group)
+    rep = fit(model, residual, names, start=start, initial=starts, method=args.method, max_steps=args.max_steps,
+              lr=lr, volume_conserving=args.volume_conserving, bounds=tuple(args.bounds) if args.bounds else None)
+    rep.pop("equilibrium", None)
     rep["wall_seconds"] = time.perf_counter() - t0
-    rep.update(target=str(args.target), target_kind=kind, target_note=note, model=args.model,
+    rep.update(target=str(args.target), target_kind=kind, target_note=note, model=str(args.model),
+               model_values={k: np.asarray(v).tolist() for k, v in model.parameters.items()},
                environment=environment())
     atomic_write_json(out / "fit.json", rep)
 
@@ -93,27 +144,21 @@ def cmd_fit(args) -> int:
     steps = len(b["loss_history"]) - 1
     print(f"[fit] best of {len(rep['runs'])} start(s): loss {b['loss']:.3e} after {steps} step(s) (stop: {b['stop']}); "
           f"solver calls {rep['total_solver_calls']}, {rep['wall_seconds']:.1f} s")
-    coord = "z" if params.bounds else "log λ"
-    std, det = idf["std_log_lambda"], idf["determined"]
-    lam = b["stretches"][group]
-    comps = params.free[group]
-    w = max(len(f"{group}:{c}") for c in comps)
-    print(f"[fit] {'parameter':<{w + 2}} {'fitted λ':>12}  std({coord})")
-    for c in comps:
-        name = f"{group}:{c}"
-        value = lam[COMPONENTS.index(c)]
-        if name not in params.names:  # the component eliminated by λR λh λz = 1
-            s = "(from λR λh λz = 1)"
+    w = max(len(n) for n in rep["parameters"])
+    print(f"[fit] {'parameter':<{w + 2}} {'fitted':>12}  std")
+    for n, d in rep["parameters"].items():
+        if d["eliminated"]:
+            sd = "(from λR λh λz = 1)"
+        elif isinstance(d["std"], list):
+            sd = "per entry in fit.json"
+        elif d["std"] is None:
+            sd = "undetermined"
         else:
-            i = params.names.index(name)
-            if std[i] is None or not det[i]:
-                s = "undetermined"
-            else:
-                s = f"{std[i]:.3g}" + ("  (weak)" if std[i] > idf["weak_std"] else "")
-        print(f"[fit]   {name:<{w}} {value:12.6g}  {s}")
-    if params.bounds:
-        print("[fit] (with --bounds the uncertainties are in the unbounded coordinate z, "
-              "log λ = a + (b − a) sigmoid(z), not in log λ)")
+            sd = f"{d['std']:.3g}"
+        print(f"[fit]   {n:<{w}} {_fmt(d['value']):>12}  {sd}")
+    coord = "z"
+    if args.bounds:
+        print("[fit] (with --bounds, directions are in the unbounded coordinate z, log λ = a + (b − a) sigmoid(z))")
 
     def along(d):
         return " ".join(f"{v:+.3f} {k}" for k, v in d.items())
@@ -121,7 +166,7 @@ def cmd_fit(args) -> int:
     weak, und = idf["weak_directions"], idf["undetermined_directions"]
     if not weak and not und:
         print(f"[fit] weak or undetermined directions: none (every direction has std ≤ {idf['weak_std']:g} "
-              f"in {coord})")
+              f"in {coord}: log of positive parameters)")
     for d in weak:
         print(f"[fit] weak direction: std {d['std_log_lambda']:.3g} in {coord} (singular value "
               f"{d['singular_value']:.3g}) along {along(d['direction'])}")
@@ -143,7 +188,8 @@ def cmd_fit(args) -> int:
               f"sigma: the stds above assume an error of 1 in each such residual; for a per-point distance error "
               f"e (length units) multiply them by about e/√n, n ≈ {n_pts})")
     print(f"[fit] written {out / 'fit.json'}")
-    why = {"tol": "the loss reached tol", "ftol": "the loss stopped decreasing (the misfit floor: relative "
+    why = {"tol": "the loss reached the solver's noise floor (an exact fit) or --tol",
+           "stationary": "no step lowers the loss and Gauss-Newton predicts no decrease (a stationary misfit)", "ftol": "the loss stopped decreasing (the misfit floor: relative "
                                                   "decrease < ftol on two steps in a row)",
            "xtol": "the step became shorter than xtol", "gtol": "the gradient vanished"}
     if rep["converged"] and np.isfinite(b["loss"]):
@@ -159,25 +205,31 @@ def cmd_fit(args) -> int:
 
 
 def cmd_sensitivity(args) -> int:
-    import numpy as np
-
+    from jaxmorph.inverse.fit import default_params
     from jaxmorph.inverse.sensitivity import sensitivity_matrix
-    from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
-    from jaxmorph.scenarios.stomach import resolve_scenario
+    from jaxmorph.model import check_known, parse_names
 
-    sc = resolve_scenario(args.scenario)
-    if not 0 <= args.fd_column < 3:
-        raise ParameterError(f"sensitivity: --fd-column must be 0, 1 or 2 (the column of λR, λh, λz), "
-                             f"got {args.fd_column}")
     _check_model_args(args)
     out = _check_out(args)
+    model = _model(args)
+    at = {model.canonical(k): v for k, v in _assignments(args.at, "--at").items()}
+    model.complete(at)
+    names = check_known(model, parse_names(args.params)) if args.params else default_params(model)
+    col = args.fd_column
+    if col is None:
+        col = len(names) - 1
+    if not 0 <= col < len(names):
+        from jaxmorph.errors import ParameterError
+
+        raise ParameterError(f"sensitivity: --fd-column must be in 0..{len(names) - 1} (the column of one of "
+                             f"{', '.join(names)}), got {col}")
     start_run(args)
-    model = _model(args, ("lR", "lh", "lz"))
-    print(f"[sensitivity] {sc.name} λ = {sc.lambdas} on {model.mesh.n_points * model.mesh.dim} DOFs")
+    print(f"[sensitivity] model {args.model} at {({n: float(model.value(n, at)) for n in names})} "
+          f"on {model.n_free} free DOFs")
     t0 = time.perf_counter()
-    s = sensitivity_matrix(model, np.asarray(sc.lambdas), fd_check=args.fd_column)
-    s.update(scenario=sc.name, wall_seconds=time.perf_counter() - t0, environment=environment())
+    s = sensitivity_matrix(model, names, at=at, fd_check=col)
+    s.update(model=str(args.model), wall_seconds=time.perf_counter() - t0, environment=environment())
     atomic_write_json(out / "sensitivity.json", s)
     head = "metric".ljust(22) + "".join(f"{p:>12}" for p in s["params"])
     print(head)
@@ -198,36 +250,41 @@ def cmd_sensitivity(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from jaxmorph.inverse.models import canonical_names
     from jaxmorph.inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep
     from jaxmorph.errors import ParameterError
+    from jaxmorph.model import check_known
 
-    names, pts = parse_grid(args.grid)
-    canonical_names(names)  # unknown stretch names fail here, before any worker starts
+    raw, pts = parse_grid(args.grid)
     if args.workers is not None and args.workers < 0:
         raise ParameterError(f"--workers must be ≥ 0, got {args.workers}")
     if args.threads < 1 or (args.chunk is not None and args.chunk < 1):
         raise ParameterError("--threads and --chunk must be ≥ 1")
-    workers = (os.cpu_count() or 1) // args.threads if args.workers is None else args.workers
     _check_model_args(args)
+    workers = (os.cpu_count() or 1) // args.threads if args.workers is None else args.workers
     out = _check_out(args)
     if (out / "sweep.jsonl").is_dir():
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} is a folder, not a sweep file")
     if (out / "sweep.jsonl").exists() and not args.resume:
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} exists; pass --resume to continue that sweep, "
                              f"or choose another --out")
-    start_run(args)
-    kw = {}
-    if args.model == "stomach3d":
-        from jaxmorph.scenarios.stomach import Stomach3DParams
+    spec = ModelSpec.of(str(args.model), _assignments(args.set, "--set"), **_model_options(args))
+    from jaxmorph.inverse.sweep import _BUILT
 
-        kw["params"] = Stomach3DParams(resolution=args.resolution)
-    spec = ModelSpec.of(args.model, names, **kw)
+    model = _model(args)  # built once here (in-process sweeps use it), names checked before workers start
+    names = check_known(model, raw)
+    for j, n in enumerate(names):
+        for v in np.unique(pts[:, j]):
+            model.complete({n: v})  # each value in its parameter's domain
+    start_run(args)
+    _BUILT[spec] = model
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
         f"{workers} local Dask workers × {args.threads} thread(s)" if workers else "this process")
     print(f"[sweep] {len(pts)} points over {names} on model {args.model}, path-followed, on {where}")
-    recs = run_sweep(spec, names, pts, out / "sweep.jsonl", resume=args.resume, workers=workers, threads=args.threads,
-                     scheduler=args.scheduler, chunk_size=args.chunk)
+    try:
+        recs = run_sweep(spec, names, pts, out / "sweep.jsonl", resume=args.resume, workers=workers,
+                         threads=args.threads, scheduler=args.scheduler, chunk_size=args.chunk)
+    finally:
+        _BUILT.pop(spec, None)  # the model lives as long as this command
     allr = read_results(out / "sweep.jsonl")
     n_fail = sum(not r["ok"] for r in allr)
     print(f"[sweep] this run: {len(recs)} points; file: {len(allr)} points, {n_fail} failed -> {out / 'sweep.jsonl'}")
@@ -236,30 +293,40 @@ def cmd_sweep(args) -> int:
 
 def register(sub) -> None:
     def common(p):
-        p.add_argument("--model", default="stomach3d", choices=["stomach3d", "bilayer2d"])
-        p.add_argument("--resolution", default="coarse", help="stomach3d mesh: coarse|medium|fine")
+        p.add_argument("--model", default="stomach3d",
+                       help="stomach3d (default), stomach2d, bilayer2d, lung, or a model file (.toml)")
+        p.add_argument("--resolution", default=None, help="mesh of a built-in model: coarse (default)|medium|fine")
+        p.add_argument("--scenario", default=None,
+                       help="stomach3d: the thesis figure whose left stretches are the defaults (fig4.22)")
+        p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                       help="a parameter's value for the whole run, e.g. --set mesoderm:E=200 (repeatable)")
         p.add_argument("--out", required=True)
 
-    f = sub.add_parser("fit", help="fit stretch ratios to width ratios, metrics or a target shape")
+    f = sub.add_parser("fit", help="fit any parameters of a model to width ratios, metrics or a target shape")
     f.add_argument("--target", required=True, help="width CSV, metric CSV (metric,value,sigma) or a point cloud/mesh")
-    f.add_argument("--params", default="left:lR,lh,lz", help="free stretch ratios, e.g. left:λR,λh,λz")
+    f.add_argument("--params", default=None,
+                   help="names to fit, e.g. left:lR,lh,lz or right:lz,endoderm:E (default the left stretches)")
+    f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
+                   help="initial values of fitted names, e.g. right:lz=1.0 (default the model's values)")
     f.add_argument("--method", default="gauss-newton", choices=["gauss-newton", "lbfgs", "adam"])
     f.add_argument("--starts", type=integer(), default=1, help="multi-start: number of initial guesses (≥ 1)")
     f.add_argument("--max-steps", type=integer(), default=40, help="optimiser steps per start (≥ 1)")
     f.add_argument("--lr", type=finite, default=0.02, help="Adam's learning rate (> 0; --method adam)")
-    f.add_argument("--volume-conserving", action="store_true", help="constrain λR λh λz = 1")
+    f.add_argument("--volume-conserving", action="store_true", help="constrain λR λh λz = 1 in each fitted group")
     f.add_argument("--bounds", type=positive, nargs=2, metavar=("LO", "HI"),
-                   help="bounds 0 < LO < HI on every fitted λ")
+                   help="bounds 0 < LO < HI on every fitted positive parameter")
     common(f)
     f.set_defaults(func=cmd_fit)
-    s = sub.add_parser("sensitivity", help="normalised sensitivities d log metric / d log λ")
-    s.add_argument("--scenario", default="fig4.22")
-    s.add_argument("--fd-column", type=integer(), default=2,
-                   help="column (0 λR, 1 λh, 2 λz) checked by finite differences (default 2)")
+    s = sub.add_parser("sensitivity", help="normalised sensitivities d log metric / d log parameter")
+    s.add_argument("--params", default=None, help="names, e.g. left:lz,right:lz (default the left stretches)")
+    s.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
+                   help="the point, e.g. right:lz=1.05 (default the model's values)")
+    s.add_argument("--fd-column", type=integer(), default=None,
+                   help="column checked by finite differences (default the last parameter)")
     common(s)
     s.set_defaults(func=cmd_sensitivity)
     w = sub.add_parser("sweep", help="path-following, resumable parameter sweep on Dask")
-    w.add_argument("--grid", required=True, help="e.g. 'lz=0.8:1.3:11,lr=0.8:1.2:5'")
+    w.add_argument("--grid", required=True, help="e.g. 'left:lz=0.8:1.3:11,right:lz=1:1.2:5' (lz, lr: left side)")
     w.add_argument("--workers", type=integer(), default=None,
                    help="local Dask worker processes (default: one per core / --threads; 0: in this process)")
     w.add_argument("--threads", type=integer(), default=1, help="threads per worker (MKL and XLA), default 1")

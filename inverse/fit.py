@@ -14,12 +14,14 @@ from __future__ import annotations
 import time
 from typing import Callable, Sequence
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxmorph.inverse.params import COMPONENTS, StretchParams
+from jaxmorph.errors import ParameterError
+from jaxmorph.inverse.params import ParameterVector, parameter_vector
 
 
 class SolveCounter:
@@ -30,11 +32,6 @@ class SolveCounter:
 
     def tick(self, *_):
         self.n += 1
-
-
-def theta_from_z(params: StretchParams, model, z, group: str = "left"):
-    lam = params.stretches(z)[group]
-    return jnp.stack([lam[COMPONENTS.index(c)] for c in model.param_names])
 
 
 def metric_residual(model, targets) -> Callable:
@@ -53,6 +50,8 @@ def shape_residual(model, points) -> Callable:
     from jaxmorph.inverse.targets import chamfer_residuals
     from jaxmorph.solve.implicit import at_equilibrium
 
+    if model.surface_nodes is None:
+        raise ParameterError(f"a shape target needs a model with an outer surface; {type(model).__name__} has none")
     surf = jnp.asarray(model.surface_nodes)
     pts = jnp.asarray(points)
 
@@ -73,33 +72,29 @@ class WarmResidual:
     tangents, no new solve).
     """
 
-    def __init__(self, model, params: StretchParams, residual_fn: Callable, group: str = "left",
-                 counter: SolveCounter | None = None):
-        self.model, self.params, self.group = model, params, group
+    def __init__(self, model, params: ParameterVector, residual_fn: Callable, counter: SolveCounter | None = None):
+        self.model, self.params = model, params
         self.counter = counter or SolveCounter()
         self.anchor = None  # (theta, u) of the last accepted equilibrium
         self._anchor_is_last = False
 
-        # compiled once per (model, residual, parameterisation): a second fit with the same
+        # compiled once per (model set-up, residual, parameterisation): a second fit with the same
         # residual function reuses them
-        cache = model.__dict__.setdefault("_fit_compiled", {})
-        key = (residual_fn, repr(params), group)
+        cache = model.setup.memo.setdefault("fit_compiled", {})
+        key = (residual_fn, params)
         if key not in cache:
-            def r(z, u):
-                return residual_fn(theta_from_z(params, model, z, group), u)
-
-            cache[key] = (jax.jit(r), jax.jit(jax.jacfwd(r)),
-                          jax.jit(jax.value_and_grad(lambda z, u: 0.5 * jnp.sum(r(z, u) ** 2))))
+            rj = eqx.filter_jit(lambda z, u: residual_fn(params.theta(z), u))
+            cache[key] = (rj, eqx.filter_jit(jax.jacfwd(lambda z, u: residual_fn(params.theta(z), u))),
+                          eqx.filter_jit(jax.value_and_grad(lambda z, u: 0.5 * jnp.sum(residual_fn(params.theta(z), u) ** 2))))
         self._r, self._jac, self._vg = cache[key]
 
     def theta(self, z):
-        return theta_from_z(self.params, self.model, jnp.asarray(z), self.group)
+        return self.params.theta(jnp.asarray(z))
 
     def evaluate(self, z):
         theta = self.theta(z)
-        start = (None, None) if self.anchor is None else self.anchor
         # after an accepted evaluation the anchor is the last solve: its factors are held
-        u, status = self.model.solve(theta, *start, fresh=self._anchor_is_last)
+        u, status = self.model.solve(theta, self.anchor, fresh=self._anchor_is_last)
         self._anchor_is_last = False
         self.counter.tick()
         if not bool(status.converged):
@@ -238,7 +233,10 @@ def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progre
         if progress:
             progress(f"[fit]   step {len(history) - 1}: loss {loss:.3e} (damping {mu:.1e})")
         if not accepted:
-            reason = "no decrease"
+            # no damped step lowers the loss: stationary if even the undamped Gauss-Newton step
+            # predicts a negligible decrease (the misfit floor of a target the model cannot meet)
+            pred = 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=None)[0])
+            reason = "stationary" if pred <= 1e-10 * loss else "no decrease"
             break
         if np.linalg.norm(step) < xtol:
             reason = "xtol"
@@ -317,32 +315,81 @@ def _optax(w: WarmResidual, z0, method, max_steps, tol, history, lr, gtol=1e-10,
 
 
 #: why a fit stopped, and whether that counts as converged
-CONVERGED_STOPS = {"tol", "ftol", "xtol", "gtol"}
+CONVERGED_STOPS = {"tol", "ftol", "xtol", "gtol", "stationary"}
+
+#: the relative accuracy of a converged forward solve's measures (Newton stops at a relative
+#: residual of 1e-10): a misfit below it is noise, and a fit that reaches it is exact
+MEASURE_ACCURACY = 1e-8
 
 
-def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[dict] | None = None,
-        method: str = "gauss-newton", max_steps: int = 50, tol: float = 1e-24, lr: float = 0.02,
-        group: str = "left", progress=print, ftol: float = 1e-6) -> dict:
-    """Fit ``params`` of ``model`` minimising ½‖r‖², ``r = residual_fn(theta, u)`` at the
-    equilibrium u (see :func:`metric_residual`, :func:`shape_residual`).
+def noise_floor(targets) -> float:
+    """½‖r‖² of residuals at :data:`MEASURE_ACCURACY` of each metric target's value."""
+    return 0.5 * float(sum((MEASURE_ACCURACY * max(abs(t.value), 1e-3) / t.sigma) ** 2 for t in targets))
 
-    ``tol``: stop when the loss is below it (1e-24: clean data are fitted down to the solver's
-    accuracy, ~1e-10 relative in each metric; a misfit floor stops on ``ftol`` instead).
-    ``initial``: list of starting stretch dicts (group -> triple), default λ = 1. ``ftol``:
-    Gauss–Newton stops after two steps in a row that lower the loss by less than this fraction.
-    ``lr``: Adam's learning rate. Each forward solve is warm-started from the last accepted
-    iterate. Returns the report of the best start plus every start's summary (``stop``: which
-    test stopped it; ``converged``: whether that is a convergence test rather than a limit).
+
+def _as_residual(model, target):
+    """(residual function, noise floor) of a target: metric Targets, a point cloud (M, d) or a
+    function ``(theta, u) -> residuals``."""
+    from jaxmorph.inverse.targets import Target
+
+    if callable(target):
+        return target, 0.0
+    if isinstance(target, (list, tuple)) and target and all(isinstance(t, Target) for t in target):
+        return metric_residual(model, target), noise_floor(target)
+    pts = np.asarray(target, dtype=float)
+    if pts.ndim == 2 and pts.shape[0] > 0:
+        scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
+        return shape_residual(model, pts), 0.5 * (MEASURE_ACCURACY * scale) ** 2
+    raise ParameterError("target must be a list of metric Targets, a point cloud (M, dim) or a residual function")
+
+
+def default_params(model) -> list[str]:
+    """The stretch ratios of the model's default group if it has one, else every scalar parameter."""
+    g = model.default_group
+    if g is not None and all(f"{g}:{q}" in model.values for q in ("lR", "lh", "lz")):
+        return [f"{g}:{q}" for q in ("lR", "lh", "lz")]
+    return [n for n, v in model.parameters.items() if np.ndim(v) == 0]
+
+
+def fit(model, target, params=None, start: dict | None = None, initial: Sequence[dict] | None = None,
+        method: str = "gauss-newton", max_steps: int = 50, tol: float = 0.0, lr: float = 0.02,
+        progress=print, ftol: float = 1e-6, volume_conserving: bool = False, bounds=None,
+        arrays: dict | None = None) -> dict:
+    """Fit the named parameters of ``model`` minimising ½‖r‖² at the equilibrium.
+
+    Args:
+        model: a :class:`jaxmorph.model.Model`; parameters not named keep its values.
+        target: metric :class:`~jaxmorph.inverse.targets.Target` s, a point cloud (M, dim) of the
+            outer surface (Chamfer distance) or a function ``(theta, u) -> residuals``.
+        params: names (``"left:lR,lh,lz"``, ``["right:lz"]``; default :func:`default_params`).
+        start: name → initial value (default the model's values); ``initial``: several such dicts
+            (multi-start, the best kept).
+        method: ``gauss-newton`` (Levenberg-damped; Jacobians by forward-mode implicit derivatives),
+            ``lbfgs`` or ``adam`` (adjoint gradients); each forward solve warm-started from the last
+            accepted iterate.
+        tol: stop when the loss is below ``max(tol, the noise floor)`` (the measures' solver
+            accuracy, :data:`MEASURE_ACCURACY`): an exact fit is converged.
+        ftol: Gauss–Newton stops after two steps in a row that lower the loss by less than this
+            fraction (the misfit floor).
+        volume_conserving, bounds, arrays: see :func:`~jaxmorph.inverse.params.parameter_vector`.
+
+    Returns a report: ``parameters`` (name → ``{value, std, determined}``, ``std`` None where the
+    data do not determine it), ``converged``, the best start and every start's summary, the
+    metrics at the fit, residuals and the Gauss–Newton identifiability analysis.
     """
     if method not in ("gauss-newton", "adam", "lbfgs"):
-        raise ValueError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
-    initial = list(initial or [{group: (1.0, 1.0, 1.0)}])
+        raise ParameterError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
+    pv = parameter_vector(model, params if params is not None else default_params(model), volume_conserving,
+                          bounds, arrays, values=start)
+    residual_fn, floor = _as_residual(model, target)
+    tol = max(float(tol), floor)
+    starts = list(initial) if initial else [dict(start or {})]
     counter = SolveCounter()
-    w = WarmResidual(model, params, residual_fn, group, counter)
+    w = WarmResidual(model, pv, residual_fn, counter)
     runs = []
-    for k, start in enumerate(initial):
+    for k, st in enumerate(starts):
         w.anchor = None  # each start begins cold
-        z0 = params.z_from(start)
+        z0 = pv.z_from({n: model.value(n, {**(start or {}), **st}) for n in pv.free})
         hist: list[float] = []
         n0 = counter.n
         t0 = time.perf_counter()
@@ -351,20 +398,50 @@ def fit(model, params: StretchParams, residual_fn: Callable, initial: Sequence[d
         else:
             z, loss, stop = _optax(w, z0, method, max_steps, tol, hist, lr, progress=progress)
         sec = time.perf_counter() - t0
-        lam = {g: np.asarray(v).tolist() for g, v in params.stretches(z).items()}
-        runs.append(dict(start=start, z=np.asarray(z).tolist(), stretches=lam, loss=loss, loss_history=hist,
-                         solver_calls=counter.n - n0, seconds=sec, stop=stop, converged=stop in CONVERGED_STOPS))
+        vals = {n: np.asarray(v).tolist() for n, v in pv.theta(z).items()}
+        runs.append(dict(start={n: np.asarray(v).tolist() for n, v in st.items()}, z=np.asarray(z).tolist(),
+                         values=vals, loss=loss, loss_history=hist, solver_calls=counter.n - n0, seconds=sec,
+                         stop=stop, converged=stop in CONVERGED_STOPS))
         if progress:
-            progress(f"[fit] start {k + 1}/{len(initial)} {method}: loss {loss:.3e} after {len(hist)} steps ({stop}), "
-                     f"{counter.n - n0} solves, {sec:.1f} s; λ = {lam}")
+            progress(f"[fit] start {k + 1}/{len(starts)} {method}: loss {loss:.3e} after {len(hist)} steps ({stop}), "
+                     f"{counter.n - n0} solves, {sec:.1f} s")
     best = min(runs, key=lambda d: d["loss"] if np.isfinite(d["loss"]) else np.inf)
     z = jnp.asarray(best["z"])
     w.anchor = None
     res, u = w.evaluate(z)
     J = np.asarray(w.jacobian(z, u))
-    final_metrics = {k: float(v) for k, v in model.metrics_at(w.theta(z), u).items()}
-    return dict(method=method, params=params.names, best=best, runs=runs, metrics=final_metrics,
-                residuals=np.asarray(res).tolist(), identifiability=_identifiability(J, params.names),
-                total_solver_calls=counter.n, total_seconds=sum(d["seconds"] for d in runs),
-                converged=best["converged"])
+    theta = w.theta(z)
+    final_metrics = {k: float(v) for k, v in model.metrics_at(theta, u).items()}
+    idf = _identifiability(J, pv.labels)
+    return dict(method=method, params=list(pv.names), labels=pv.labels, best=best, runs=runs,
+                parameters=parameter_report(pv, z, idf), metrics=final_metrics, residuals=np.asarray(res).tolist(),
+                identifiability=idf, noise_floor=floor, total_solver_calls=counter.n,
+                total_seconds=sum(d["seconds"] for d in runs), converged=bool(best["converged"]),
+                equilibrium=np.asarray(u))
 
+
+def parameter_report(pv: ParameterVector, z, idf: dict) -> dict:
+    """name → ``{value, std, determined}`` at z: the values, and their standard deviations by the
+    delta method from the Gauss–Newton covariance in z (None where an entry is undetermined)."""
+    z = jnp.asarray(z, jnp.float64)
+    flat = np.asarray(pv.flat(pv.theta(z)))
+    Jv = np.asarray(jax.jacfwd(lambda zz: pv.flat(pv.theta(zz)))(z)).reshape(flat.size, -1)
+    cov = idf.get("covariance_log_lambda")
+    det_z = np.asarray(idf.get("determined") or [False] * Jv.shape[1], bool)
+    if cov is not None:
+        cv = Jv @ np.asarray(cov) @ Jv.T
+        std = np.sqrt(np.maximum(np.diag(cv), 0.0))
+    else:
+        std = np.full(flat.size, np.nan)
+    # an entry is determined when every z entry it depends on is
+    dep = np.abs(Jv) > 0
+    det_v = np.array([bool(np.all(det_z[row])) for row in dep]) if Jv.shape[1] else np.ones(flat.size, bool)
+    out, k = {}, 0
+    for n, s, sc in zip(pv.names, pv.sizes, pv.scalar):
+        v, sd, d = flat[k:k + s], std[k:k + s], det_v[k:k + s]
+        k += s
+        sd_out = [float(a) if (dd and np.isfinite(a)) else None for a, dd in zip(sd, d)]
+        out[n] = dict(value=float(v[0]) if sc else v.tolist(), std=sd_out[0] if sc else sd_out,
+                      determined=bool(d[0]) if sc else [bool(x) for x in d],
+                      eliminated=n in pv.eliminated)
+    return out

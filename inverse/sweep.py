@@ -5,7 +5,7 @@
 * The points are ordered along a boustrophedon path (:func:`path_order`: neighbours on the path
   are neighbours in the grid) and cut into chunks of consecutive points (on Dask, one per
   worker). A chunk's first point is solved cold, each next one path-followed from its
-  neighbour's equilibrium (:meth:`jaxmorph.inverse.models.ForwardModel.solve` with a start); a point whose
+  neighbour's equilibrium (:meth:`jaxmorph.model.Model.solve` with a start); a point whose
   warm solve fails is retried cold, and if that fails too it is recorded with its reason.
 * Chunks run in-process (``workers=0``) or on Dask as a chain of tasks of ~8 points, each handed
   its predecessor's last equilibrium: on an in-process ``LocalCluster`` of ``workers``
@@ -44,7 +44,8 @@ def parse_grid(spec: str) -> tuple[list[str], np.ndarray]:
 
 
 def grid_axes(spec: str) -> tuple[list[str], list[np.ndarray]]:
-    """(names, axis values) of a grid spec; every value must be a finite stretch ratio > 0."""
+    """(names, axis values) of a grid spec; every value must be finite (the model checks each
+    parameter's own domain)."""
     names, axes = [], []
     for part in filter(None, (p.strip() for p in spec.split(","))):
         if "=" not in part:
@@ -67,8 +68,6 @@ def grid_axes(spec: str) -> tuple[list[str], list[np.ndarray]]:
             raise ParameterError(f"grid axis {name!r} given twice")
         if not np.all(np.isfinite(vals)):
             raise ParameterError(f"grid axis {name!r} has non-finite values")
-        if not np.all(vals > 0):
-            raise ParameterError(f"grid axis {part!r}: stretch ratios must be > 0 (got {vals.min():g})")
         names.append(name)
         axes.append(vals)
     if not names:
@@ -96,20 +95,23 @@ def point_key(names: Sequence[str], values) -> str:
 # ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ModelSpec:
-    """How to build a forward model (picklable, hashable): ``make_model(name, names, **kwargs)``."""
+    """How to build a model (picklable, hashable): :func:`jaxmorph.models.build` of ``name`` with
+    ``options``, then the defaults ``values`` (``--set``) replaced."""
 
     name: str
-    names: tuple[str, ...]
-    kwargs: tuple = field(default_factory=tuple)  # sorted (key, value) pairs
+    options: tuple = field(default_factory=tuple)  # sorted (key, value) pairs
+    values: tuple = field(default_factory=tuple)  # sorted (name, value) pairs
 
     @classmethod
-    def of(cls, name: str, names: Sequence[str], **kwargs) -> "ModelSpec":
-        return cls(name, tuple(names), tuple(sorted(kwargs.items())))
+    def of(cls, name: str, values: dict | None = None, **options) -> "ModelSpec":
+        return cls(str(name), tuple(sorted((k, v) for k, v in options.items() if v is not None)),
+                   tuple(sorted((values or {}).items())))
 
     def build(self):
-        from jaxmorph.inverse.models import make_model
+        from jaxmorph.models import build
 
-        return make_model(self.name, names=self.names, **dict(self.kwargs))
+        model = build(self.name, **dict(self.options))
+        return model.replace(dict(self.values)) if self.values else model
 
 
 _BUILT: dict = {}  # models built in this process, by spec (a worker builds each once)
@@ -134,37 +136,42 @@ def _theta_key(theta) -> bytes:
     return np.asarray(theta, np.float64).tobytes()
 
 
-def solve_point(model, theta, prev=None) -> tuple[dict, tuple | None]:
+def solve_point(model, theta, prev=None, names: Sequence[str] | None = None) -> tuple[dict, tuple | None]:
     """One sweep point: ``model`` path-followed from ``prev = (theta, u)`` (None: a cold solve);
     a failed warm solve is retried cold. Returns (record, the start for the next point: this
     equilibrium, or ``prev`` where this point failed). When ``prev`` was this process's last
-    solve, its factors are still held and the predictor uses them (``fresh``)."""
+    solve, its factors are still held and the predictor uses them (``fresh``). ``names``: the
+    Model parameters the entries of ``theta`` are."""
     import jax
 
-    from jaxmorph.inverse.models import ForwardModel
+    from jaxmorph.model import Model
 
     theta = np.asarray(theta, np.float64)
     t0 = time.perf_counter()
     rec = dict(iterations=0, warm=False)
     state = prev
     try:
-        if not isinstance(model, ForwardModel):
+        if not isinstance(model, Model):
             m = {k: float(np.asarray(v)) for k, v in jax.device_get(model(theta)).items()}
             ok = bool(m.pop("ok", True))
             reason = None if ok else "Newton/continuation did not converge"
         else:
             fresh = prev is not None and _LAST_SOLVED["key"] == _theta_key(prev[0])
             _LAST_SOLVED["key"] = None
-            u, st = model.solve(theta, *(prev or (None, None)), fresh=fresh)
+            th = dict(zip(names, theta))
+            start = None if prev is None else (dict(zip(names, prev[0])), prev[1])
+            u, st = model.solve(th, start, fresh=fresh)
             if prev is not None and not bool(st.converged):
-                u, st = model.solve(theta)  # retried cold
+                u, st = model.solve(th)  # retried cold
             ok = bool(st.converged)
             rec.update(iterations=int(st.iterations), warm=bool(st.warm))
-            m = {k: float(v) for k, v in jax.device_get(model.metrics_at_jit(theta, u)).items()} if ok else {}
+            m = {k: float(v) for k, v in jax.device_get(model.metrics_at_jit(th, u)).items()} if ok else {}
             reason = None if ok else _failure_text(st)
             if ok:
                 state = (theta, np.asarray(u))
                 _LAST_SOLVED["key"] = _theta_key(theta)
+    except ParameterError as exc:  # a point outside a parameter's domain: recorded, not run
+        ok, m, reason = False, {}, str(exc)
     except (RuntimeError, FloatingPointError, ArithmeticError) as exc:
         # a run-time failure of this point (e.g. a host solver error); programming errors propagate
         ok, m, reason = False, {}, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
@@ -174,15 +181,17 @@ def solve_point(model, theta, prev=None) -> tuple[dict, tuple | None]:
     return rec, state
 
 
-def run_chunk(model, points: np.ndarray) -> list[dict]:
+def run_chunk(model, points: np.ndarray, names: Sequence[str] | None = None) -> list[dict]:
     """Path-follow ``model`` through ``points`` (C, P) in this process: one record per point with
     ``ok``, ``reason``, ``metrics``, ``seconds``, ``iterations`` and ``warm`` (path-followed, no
-    cold fallback). ``model`` is a ForwardModel, a :class:`ModelSpec` (built once per process)
-    or a plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following)."""
-    return run_link(model, points)[0]
+    cold fallback). ``model`` is a Model, a :class:`ModelSpec` (built once per process)
+    or a plain function ``theta -> dict`` of scalars with an optional ``ok`` (no path-following);
+    ``names``: the Model parameters of the columns of ``points``."""
+    return run_link(model, points, None, names)[0]
 
 
-def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None) -> tuple[list[dict], tuple | None]:
+def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None,
+             names: Sequence[str] | None = None) -> tuple[list[dict], tuple | None]:
     """A Dask task: a few consecutive points of a chain, path-followed from the previous task's
     result ``(records, state)`` (None: the chain's cold start). Returns ``(records, state)``.
 
@@ -196,7 +205,7 @@ def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None) -> tuple[l
     state = None if prev_result is None else prev_result[1]
     out = []
     for theta in np.asarray(points, np.float64):
-        rec, state = solve_point(model, theta, state)
+        rec, state = solve_point(model, theta, state, names)
         out.append(rec)
     return out, state
 
@@ -283,7 +292,7 @@ class PinCores(WorkerPlugin):
 
 #: what a worker needs before it builds a model; imported once, in the forkserver
 WORKER_PRELOAD = ("numpy", "scipy.sparse", "distributed", "jax", "jax.numpy", "equinox", "jaxmorph",
-                  "jaxmorph.inverse.models", "jaxmorph.inverse.sweep")
+                  "jaxmorph.models", "jaxmorph.inverse.sweep")
 
 
 def _start_forkserver(env: dict) -> bool:
@@ -342,8 +351,8 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
               chunk_size: int | None = None, on_chunk: Callable | None = None) -> list[dict]:
     """Evaluate ``model`` at every row of ``points`` along a path; append one JSON line per point.
 
-    ``model``: a :class:`ModelSpec` (required for Dask workers), a ForwardModel or a plain point
-    function (in-process only). ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a
+    ``model``: a :class:`ModelSpec` (required for Dask workers), a Model or a plain point
+    function (in-process only); ``names``: its parameters, one per column of ``points``. ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a
     local Dask cluster; ``scheduler`` (an address) or ``client`` uses an existing one.
     ``on_chunk(records)`` is called after each write (a chunk in process, a task on Dask).
     Returns this run's records.
@@ -386,7 +395,7 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
     with open(out, "a") as f:
         if not distributed:
             for idx in cut(1):
-                write(idx, run_chunk(model, points[idx]), f)
+                write(idx, run_chunk(model, points[idx], names), f)
         else:
             from distributed import Client, as_completed
 
@@ -410,7 +419,8 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
                 for c, idx in enumerate(cut(max(1, sum(client.nthreads().values())))):
                     prev = None
                     for links in _links(idx):
-                        prev = client.submit(run_link, model, points[links], prev, pure=False, priority=-c)
+                        prev = client.submit(run_link, model, points[links], prev, tuple(names), pure=False,
+                                             priority=-c)
                         futures[prev] = links
                 for fut in as_completed(list(futures), loop=client.loop):
                     write(futures.pop(fut), fut.result()[0], f)

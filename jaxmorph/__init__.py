@@ -24,4 +24,17 @@ __version__ = "0.1.0"
 
 from jaxmorph.mesh import Mesh  # noqa: E402
 
-__all__ = ["Mesh", "__version__"]
+__all__ = ["Mesh", "Model", "models", "__version__"]
+
+_LAZY = {"Model": ("jaxmorph.model", "Model"), "models": ("jaxmorph.models", None)}
+
+
+def __getattr__(name):
+    # the model layer on first use: ``import jaxmorph`` stays light (no scenario is imported)
+    if name in _LAZY:
+        import importlib
+
+        mod, attr = _LAZY[name]
+        m = importlib.import_module(mod)
+        return m if attr is None else getattr(m, attr)
+    raise AttributeError(f"module 'jaxmorph' has no attribute {name!r}")

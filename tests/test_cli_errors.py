@@ -54,12 +54,16 @@ def _quiet_and_cheap(monkeypatch, tmp_path):
 @pytest.fixture
 def no_work(monkeypatch):
     """Anything expensive fails the test: the refusal must come first."""
-    monkeypatch.setattr(s3, "Stomach3DModel", _fail("the 3D model was built"))
+    monkeypatch.setattr(s3, "stomach3d", _fail("the 3D model was built"))
+    monkeypatch.setattr("jaxmorph.models.stomach3d", _fail("the 3D model was built"))
     monkeypatch.setattr("jaxmorph.scenarios.stomach.model.tube_mesh", _fail("the 3D mesh was built"))
     monkeypatch.setattr(stomach, "Stomach2DModel", _fail("the 2D model was built"))
     monkeypatch.setattr(lr, "flux_on_shell", _fail("the lung transport was solved"))
     monkeypatch.setattr(lr, "LungModel", _fail("the lung shell was built"))
-    monkeypatch.setattr(jaxmorph.inverse.cli, "_model", _fail("the inverse model was built"))
+    # the inverse commands build their model (a bilayer here: no solve) to check names against it
+    monkeypatch.setattr(sys.modules["jaxmorph.inverse.fit"], "fit", _fail("the fit was started"))
+    monkeypatch.setattr(sys.modules["jaxmorph.inverse.sensitivity"], "sensitivity_matrix",
+                        _fail("the sensitivity was started"))
     monkeypatch.setattr(jaxmorph.inverse.sweep, "run_sweep", _fail("the sweep was started"))
     monkeypatch.setattr("jaxmorph.verify.run_verification", _fail("the verification was started"))
 
@@ -80,7 +84,7 @@ def one_line(err: str) -> str:
 # ----------------------------------------------------------------------------------------------
 # the corpus of refused command lines: exit 2, one line naming the input, before any work
 # ----------------------------------------------------------------------------------------------
-FIT = ["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", "{target}", "--out", "{tmp}/fit"]
+FIT = ["fit", "--model", "bilayer2d", "--params", "lower:lR,lh", "--target", "{target}", "--out", "{tmp}/fit"]
 SWEEP = ["sweep", "--model", "bilayer2d", "--grid", "lR=0.9:1.1:3", "--out", "{tmp}/sweep"]
 SENS = ["sensitivity", "--model", "bilayer2d", "--out", "{tmp}/sens"]
 S3 = ["stomach3d", "--out", "{tmp}/s3"]
@@ -141,14 +145,19 @@ REFUSED = [
     (["verify", "--case", "nope", "--out", "{tmp}/v"], ["verification case 'nope'", "square", "strip_arc"]),
     (["verify", "--out", "{file}"], ["--out", "{file}"]),
     # fit
-    (["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", "{tmp}/missing.csv", "--out", "{tmp}/f"],
+    (["fit", "--model", "bilayer2d", "--params", "lower:lR,lh", "--target", "{tmp}/missing.csv", "--out", "{tmp}/f"],
      ["missing.csv", "does not exist"]),
     (FIT + ["--lr", "0"], ["--lr"]),
     (FIT + ["--lr", "nan"], ["--lr", "nan"]),
     (FIT + ["--max-steps", "0"], ["--max-steps"]),
     (FIT + ["--starts", "0"], ["--starts"]),
     (FIT + ["--starts", "1.5"], ["--starts", "1.5"]),
-    (FIT + ["--params", "left:foo"], ["'foo'"]),
+    (FIT + ["--params", "left:foo"], ["'left:foo'", "lower:lR"]),
+    (FIT + ["--params", "upper:lz", "--start", "upper:lz=0"], ["upper:lz", "> 0"]),
+    (FIT + ["--start", "lower:lz=1.1"], ["--start", "lower:lz", "--set"]),
+    (FIT + ["--set", "all:nu=0.5"], ["all:nu", "(-1, 0.5)"]),
+    (FIT + ["--set", "nu"], ["'nu'", "NAME=VALUE"]),
+    (FIT + ["--model", "nope"], ["--model", "'nope'"]),
     (FIT + ["--bounds", "nan", "2"], ["--bounds", "nan"]),
     (FIT + ["--bounds", "2", "1"], ["bounds", "(2.0, 1.0)"]),
     (FIT + ["--method", "newton"], ["--method", "newton"]),
@@ -156,8 +165,9 @@ REFUSED = [
     (FIT + ["--model", "stomach3d", "--resolution", "x"], ["resolution", "'x'"]),
     # sweep
     (SWEEP + ["--grid", "lr=1:2"], ["grid axis", "'lr=1:2'", "START:STOP:N"]),
-    (SWEEP + ["--grid", "foo=1:2:3"], ["stretch component", "'foo'"]),
-    (SWEEP + ["--grid", "lz=0:1:3"], ["'lz=0:1:3'", "> 0"]),
+    (SWEEP + ["--grid", "foo=1:2:3"], ["unknown parameter", "'foo'"]),
+    (SWEEP + ["--grid", "lz=0:1:3"], ["lower:lz", "> 0"]),
+    (SWEEP + ["--grid", "right:lz=1:1.1:2"], ["'right:lz'", "lower:lz"]),
     (SWEEP + ["--grid", "lz=1:2:x"], ["'lz=1:2:x'"]),
     (SWEEP + ["--threads", "0"], ["--threads"]),
     (SWEEP + ["--workers", "-1"], ["--workers", "-1"]),
@@ -167,6 +177,8 @@ REFUSED = [
     # sensitivity
     (SENS + ["--scenario", "nope"], ["scenario", "'nope'"]),
     (SENS + ["--fd-column", "7"], ["--fd-column", "7"]),
+    (SENS + ["--at", "lower:lh=-1"], ["lower:lh", "> 0"]),
+    (SENS + ["--params", "lower:lh", "--at", "bogus:lh=1"], ["'bogus:lh'"]),
     (SENS + ["--fd-column", "x"], ["--fd-column", "x"]),
     (SENS + ["--model", "stomach3d", "--resolution", "x"], ["resolution", "'x'"]),
     (SENS[:-1] + ["{file}"], ["--out", "{file}"]),
@@ -585,7 +597,7 @@ def test_sweep_resume_over_lines_without_key_non_utf8_and_truncated(capsys, tmp_
                                "--out", str(out), "--resume"])
     assert rc == 0 and "Traceback" not in err, err
     recs = [json.loads(ln) for ln in (out / "sweep.jsonl").read_text().splitlines()]
-    assert [r["key"] for r in recs] == ["lR=1", "lR=1.1"] and all(r["ok"] for r in recs)
+    assert [r["key"] for r in recs] == ["lower:lR=1", "lower:lR=1.1"] and all(r["ok"] for r in recs)
 
 
 def test_read_json_record_names_the_file_and_the_problem(tmp_path):

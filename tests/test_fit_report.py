@@ -4,7 +4,6 @@ and its exit status, shape targets from jaxmorph's own (deformed) outputs."""
 import json
 from argparse import Namespace
 
-import jax.numpy as jnp
 import meshio
 import numpy as np
 import pytest
@@ -226,8 +225,9 @@ def test_identifiability_reports_a_large_std_as_weak_and_never_drops_all_stds():
 
 # -- the CLI: arguments and targets checked before the model, the report, the exit status ------
 def _fit_args(tmp_path, target, **kw):
-    a = dict(target=str(target), params="left:lR,lh", method="gauss-newton", starts=1, max_steps=40, lr=0.02,
-             volume_conserving=False, bounds=None, model="bilayer2d", resolution="coarse", out=str(tmp_path / "o"))
+    a = dict(target=str(target), params="lower:lR,lh", method="gauss-newton", starts=1, max_steps=40, lr=0.02,
+             volume_conserving=False, bounds=None, model="bilayer2d", resolution=None, scenario=None, set=[],
+             start=[], out=str(tmp_path / "o"))
     a.update(kw)
     return Namespace(**a)
 
@@ -245,7 +245,7 @@ def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch, cap
     monkeypatch.setattr(jaxmorph.inverse.cli, "_model", lambda *a: pytest.fail("model built before the target was checked"))
     p = _write(tmp_path, "t.csv", "metric,value,sigma\ntip_deflection,0.1,0\n")
     # the command line is refused: one line naming the file and the problem, exit 2
-    assert main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(p), "--out",
+    assert main(["fit", "--model", "bilayer2d", "--params", "lower:lR,lh", "--target", str(p), "--out",
                  str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("jaxmorph fit: error: ") and "sigma" in err and str(p) in err and err.count("\n") == 1
@@ -255,10 +255,9 @@ def test_bad_target_refused_before_the_model_is_built(tmp_path, monkeypatch, cap
 
 @pytest.fixture(scope="module")
 def bilayer_targets(tmp_path_factory):
-    from jaxmorph.inverse.models import make_model
+    from jaxmorph.models import bilayer2d
 
-    m = make_model("bilayer2d", names=("lR", "lh"))
-    v = m.metrics(jnp.array([0.9, 1.15]))
+    v = bilayer2d().metrics({"lower:lR": 0.9, "lower:lh": 1.15})
     p = tmp_path_factory.mktemp("targets") / "bilayer.csv"
     p.write_text(f"metric,value,sigma\ntip_deflection,{float(v['tip_deflection'])!r},0.001\n"
                  f"thickness_ratio,{float(v['thickness_ratio'])!r},0.01\n")
@@ -267,8 +266,8 @@ def bilayer_targets(tmp_path_factory):
 
 def test_fit_stopped_by_max_steps_says_so_last_and_fails(tmp_path, capsys, bilayer_targets, monkeypatch):
     monkeypatch.setenv("JAXMORPH_CACHE_DIR", str(tmp_path / "cache"))
-    rc = main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(bilayer_targets),
-               "--out", str(tmp_path / "o"), "--max-steps", "1"])
+    rc = main(["fit", "--model", "bilayer2d", "--params", "lower:lR,lh", "--start", "lower:lh=1", "--target",
+               str(bilayer_targets), "--out", str(tmp_path / "o"), "--max-steps", "1"])
     assert rc == 1
     lines = capsys.readouterr().out.strip().splitlines()
     assert "NOT CONVERGED" in lines[-1] and "max_steps" in lines[-1]
@@ -278,19 +277,23 @@ def test_fit_stopped_by_max_steps_says_so_last_and_fails(tmp_path, capsys, bilay
 
 def test_converged_fit_reports_values_stds_and_targets(tmp_path, capsys, bilayer_targets, monkeypatch):
     monkeypatch.setenv("JAXMORPH_CACHE_DIR", str(tmp_path / "cache"))
-    rc = main(["fit", "--model", "bilayer2d", "--params", "left:lR,lh", "--target", str(bilayer_targets),
-               "--out", str(tmp_path / "o")])
+    rc = main(["fit", "--model", "bilayer2d", "--params", "lower:lR,lh", "--start", "lower:lh=1", "--target",
+               str(bilayer_targets), "--out", str(tmp_path / "o")])
     out = capsys.readouterr().out
     lines = out.strip().splitlines()
     assert rc == 0
     assert lines[-1].startswith("[fit] converged") and "stop: " in lines[-1]
     rep = json.loads((tmp_path / "o" / "fit.json").read_text())
     assert rep["converged"] is True
-    np.testing.assert_allclose(rep["best"]["stretches"]["left"][:2], [0.9, 1.15], rtol=1e-6)
+    got = [rep["parameters"][k]["value"] for k in ("lower:lR", "lower:lh")]
+    np.testing.assert_allclose(got, [0.9, 1.15], rtol=1e-6)
     idf = rep["identifiability"]
     assert idf["determined"] == [True, True] and all(0 < s < 0.1 for s in idf["std_log_lambda"])
+    stds = [rep["parameters"][k]["std"] for k in ("lower:lR", "lower:lh")]
+    # std of the value = value × std of its log (delta method)
+    np.testing.assert_allclose(stds, np.multiply(got, idf["std_log_lambda"]), rtol=1e-10)
     # each parameter with its value and std; each target with value, fit, sigma and residual
-    for name, lam, std in zip(["left:lR", "left:lh"], [0.9, 1.15], idf["std_log_lambda"]):
+    for name, lam, std in zip(["lower:lR", "lower:lh"], [0.9, 1.15], stds):
         (row,) = [ln for ln in lines if ln.split()[1:2] == [name]]
         assert abs(float(row.split()[2]) - lam) < 1e-5 and f"{std:.3g}" in row
     (row,) = [ln for ln in lines if ln.split()[1:2] == ["tip_deflection"]]

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import jaxmorph  # noqa: F401
-from jaxmorph.inverse.fit import fit, metric_residual
-from jaxmorph.inverse.models import Bilayer2D
-from jaxmorph.inverse.params import StretchParams, parse_param_spec
+from jaxmorph.inverse.fit import fit
+from jaxmorph.inverse.params import parameter_vector
+from jaxmorph.models import bilayer2d
 from jaxmorph.inverse.sensitivity import sensitivity_matrix
 from jaxmorph.inverse.sweep import parse_grid, read_results, run_sweep
 from jaxmorph.inverse.targets import Target, chamfer, read_width_ratios
@@ -26,18 +26,29 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 # -- parameterisations -----------------------------------------------------------------------
-def test_log_parameterisation_round_trip_and_volume_conservation():
-    p = parse_param_spec("left:lR,lh,lz")
-    lam = {"left": (1 / 1.2, 1.0, 1.2)}
-    np.testing.assert_allclose(p.stretches(p.z_from(lam))["left"], lam["left"], rtol=1e-14)
-    v = StretchParams(free={"left": ("lR", "lh", "lz")}, volume_conserving=True)
-    assert v.size == 2
-    s = v.stretches(jnp.array([0.3, -0.1]))["left"]
-    assert abs(float(jnp.prod(s)) - 1.0) < 1e-14
-    b = StretchParams(free={"left": ("lz",)}, bounds=(0.5, 2.0))
-    assert 0.5 < float(b.stretches(jnp.array([40.0]))["left"][2]) <= 2.0
-    with pytest.raises(ParameterError, match="unknown stretch component"):
-        parse_param_spec("left:lx")
+def test_log_parameterisation_round_trip_and_volume_conservation(bilayer):
+    p = parameter_vector(bilayer, "lower:lR,lh,lz")
+    assert p.names == ("lower:lR", "lower:lh", "lower:lz") and p.kinds == ("log",) * 3
+    lam = {"lower:lR": 1 / 1.2, "lower:lh": 1.0, "lower:lz": 1.2}
+    th = p.theta(p.z_from(lam))
+    np.testing.assert_allclose([float(th[k]) for k in lam], list(lam.values()), rtol=1e-14)
+    v = parameter_vector(bilayer, "lower:lR,lh,lz", volume_conserving=True)
+    assert v.size == 2 and v.eliminated == ("lower:lz",)
+    s = v.theta(jnp.array([0.3, -0.1]))
+    assert abs(float(s["lower:lR"] * s["lower:lh"] * s["lower:lz"]) - 1.0) < 1e-14
+    # two of three fitted: the third keeps the model's value in the product
+    w = parameter_vector(bilayer, "lower:lR,lh", volume_conserving=True, values={"lower:lz": 1.25})
+    s = w.theta(jnp.array([0.2]))
+    assert abs(float(s["lower:lR"] * s["lower:lh"]) * 1.25 - 1.0) < 1e-14
+    b = parameter_vector(bilayer, ["lz"], bounds=(0.5, 2.0))
+    assert 0.5 < float(b.theta(jnp.array([40.0]))["lower:lz"]) <= 2.0
+    nu = parameter_vector(bilayer, ["nu"])  # bounded quantity: a logistic map onto (-1, 0.5)
+    assert nu.kinds == ("logit",) and -1 < float(nu.theta(jnp.array([20.0]))["all:nu"]) < 0.5
+    np.testing.assert_allclose(float(nu.theta(nu.z_from({"all:nu": 0.3}))["all:nu"]), 0.3, rtol=1e-14)
+    with pytest.raises(ParameterError, match="unknown parameter 'lower:lx'"):
+        parameter_vector(bilayer, "lower:lx")
+    with pytest.raises(ParameterError, match="repeat"):
+        parameter_vector(bilayer, "lh,lower:lh")
 
 
 def test_parse_grid():
@@ -96,7 +107,11 @@ def test_killed_sweep_resumes_without_loss_or_duplicates(tmp_path):
 
 @pytest.fixture(scope="module")
 def bilayer():
-    return Bilayer2D(names=("lR", "lh"))
+    return bilayer2d()
+
+
+def _at(lR, lh):
+    return {"lower:lR": lR, "lower:lh": lh}
 
 
 def test_path_following_sweep_matches_cold_solves_and_records_failures(tmp_path, bilayer):
@@ -106,10 +121,10 @@ def test_path_following_sweep_matches_cold_solves_and_records_failures(tmp_path,
     pts = np.vstack([pts, [[1.0, -0.5]]])  # λ < 0: the solve cannot succeed
     recs = run_sweep(bilayer, names, pts, tmp_path / "s.jsonl", progress=False, chunk_size=16)
     assert [r["ok"] for r in recs] == [True] * 8 + [False]
-    assert "did not converge" in recs[-1]["reason"]
+    assert "lower:lh" in recs[-1]["reason"] and "> 0" in recs[-1]["reason"]
     assert sum(r["warm"] for r in recs) >= 6  # all but the first point of the path were path-followed
     for r, p in zip(recs[:-1], pts[:-1]):
-        cold = bilayer.metrics(jnp.asarray(p))
+        cold = bilayer.metrics(_at(*p))
         for k, v in r["metrics"].items():
             assert abs(v - float(cold[k])) <= 1e-8 * max(abs(float(cold[k])), 1e-3), (k, v, float(cold[k]))
 
@@ -133,7 +148,7 @@ _DASK_SWEEP = textwrap.dedent("""
     from jaxmorph.inverse.sweep import worker_env
     if __name__ == "__main__":
         names, pts = parse_grid("lR=0.95:1.05:5,lh=1.0:1.04:6")
-        spec = ModelSpec.of("bilayer2d", names)
+        spec = ModelSpec.of("bilayer2d")
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, env=worker_env(1),
                                dashboard_address=None)
         client = Client(cluster)
@@ -165,42 +180,49 @@ def test_dask_sweep_survives_a_killed_worker(tmp_path, bilayer):
     assert len(keys) == 30 and len(set(keys)) == 30  # nothing lost, nothing written twice
     assert all(r["ok"] for r in recs)
     r = next(r for r in recs if r["params"] == {"lR": 1.0, "lh": 1.04})
-    cold = bilayer.metrics(jnp.array([1.0, 1.04]))
+    cold = bilayer.metrics(_at(1.0, 1.04))
     assert abs(r["metrics"]["tip_deflection"] - float(cold["tip_deflection"])) <= 1e-8 * abs(float(cold["tip_deflection"]))
 
 
 def test_gauss_newton_fit_recovers_known_stretches(bilayer):
-    true = bilayer.metrics(jnp.array([0.9, 1.15]))
+    true = bilayer.metrics(_at(0.9, 1.15))
     targets = [Target("tip_deflection", float(true["tip_deflection"])),
                Target("thickness_ratio", float(true["thickness_ratio"]))]
-    p = StretchParams(free={"left": ("lR", "lh")})
-    rep = fit(bilayer, p, metric_residual(bilayer, targets), method="gauss-newton", progress=None)
-    np.testing.assert_allclose(rep["best"]["stretches"]["left"][:2], [0.9, 1.15], rtol=1e-6)
+    rep = fit(bilayer, targets, ["lR", "lh"], start=_at(1.0, 1.0), method="gauss-newton", progress=None)
+    got = [rep["parameters"][k]["value"] for k in ("lower:lR", "lower:lh")]
+    np.testing.assert_allclose(got, [0.9, 1.15], rtol=1e-6)
     assert rep["best"]["loss"] < 1e-12
+    assert rep["converged"] and rep["best"]["stop"] == "tol"  # an exact fit is converged (noise floor)
+    assert all(rep["parameters"][k]["determined"] and rep["parameters"][k]["std"] > 0 for k in ("lower:lR", "lower:lh"))
     assert len(rep["identifiability"]["singular_values"]) == 2
     assert rep["total_solver_calls"] > 0
 
 
 def test_gauss_newton_stops_at_the_misfit_floor(bilayer):
     # three metrics of two stretches, one of them inconsistent: the loss has a floor > 0
-    true = bilayer.metrics(jnp.array([0.9, 1.15]))
+    true = bilayer.metrics(_at(0.9, 1.15))
     targets = [Target("tip_deflection", float(true["tip_deflection"])),
                Target("thickness_ratio", float(true["thickness_ratio"])),
                Target("tip_extension", float(true["tip_extension"]) + 0.02)]
-    p = StretchParams(free={"left": ("lR", "lh")})
-    rep = fit(bilayer, p, metric_residual(bilayer, targets), method="gauss-newton", progress=None, max_steps=50)
+    rep = fit(bilayer, targets, "lower:lR,lh", start=_at(1.0, 1.0), progress=None, max_steps=50)
     best = rep["best"]
-    assert best["stop"] in ("ftol", "xtol")  # converged onto the floor, not max_steps
+    assert best["stop"] in ("ftol", "xtol", "stationary") and rep["converged"]  # converged onto the floor, not max_steps
     h = best["loss_history"]
     assert len(h) < 25 and h[-1] > 1e-8
     assert (h[-2] - h[-1]) <= 1e-6 * h[-2]  # a genuine floor: the last step no longer helps
 
 
 def test_sensitivity_matrix_fd_check(bilayer):
-    s = sensitivity_matrix(bilayer, jnp.array([1.0, 1.1]), fd_check=1)
+    s = sensitivity_matrix(bilayer, "lower:lR,lh", at=_at(1.0, 1.1), fd_check=1)
     assert s["fd_check"]["max_rel_error"] < 1e-6
     S = np.asarray(s["normalised"])
     assert S.shape == (3, 2) and np.all(np.isfinite(S))
+    # a modulus and a bounded quantity are columns like any other
+    # (their columns are small — a uniform modulus scale does not move a growth equilibrium — so
+    # the difference takes a larger step, h = 1e-3, whose truncation error is O(h²))
+    for col in (0, 1):
+        s = sensitivity_matrix(bilayer, ["upper:E", "nu"], at=_at(1.0, 1.1), fd_check=col, h=1e-3)
+        assert s["params"] == ["upper:E", "all:nu"] and s["fd_check"]["max_rel_error"] < 1e-4, s["fd_check"]
 
 
 def test_width_ratio_csv_and_chamfer(tmp_path):

@@ -22,8 +22,9 @@ RANKS = [
     ["materials", "growth", "constraints"],
     ["solve"],
     ["solid", "shell", "transport", "fields"],
-    ["metrics", "plot", "study"],
+    ["metrics", "plot", "study", "model"],
     ["scenarios"],
+    ["models"],
     ["verify", "cli", "cli_args", "inverse"],
 ]
 RANK = {name: r for r, names in enumerate(RANKS) for name in names}

@@ -290,12 +290,11 @@ def test_lung_cli_writes_outputs_and_resumes(tmp_path, capsys):
 
 
 def test_inverse_sensitivity_through_the_lung_chain():
-    from jaxmorph.inverse.models import make_model
     from jaxmorph.inverse.sensitivity import sensitivity_matrix
+    from jaxmorph.models import lung
 
-    model = make_model("lung", names=("beta", "D"),
-                       params=LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY, order=P2))
-    s = sensitivity_matrix(model, np.array([0.1, 1.0]), fd_check=0)
+    model = lung(LungParams(geometry=LungGeometry(case=3, L=20.0), resolution=TINY, order=P2))
+    s = sensitivity_matrix(model, ["beta", "D"], at={"beta": 0.1, "D": 1.0}, fd_check=0)
     J = np.asarray(s["jacobian"])
     i_tip = s["metrics"].index("tip_extension")
     assert J[i_tip, 0] > 0  # more growth, longer tip

@@ -23,7 +23,7 @@ TEST_RES = "level1"
 
 @pytest.fixture(scope="module")
 def model3d():
-    return stomach.Stomach3DModel(stomach.Stomach3DParams(resolution=TEST_RES))
+    return stomach.stomach3d(params=stomach.Stomach3DParams(resolution=TEST_RES))
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +73,7 @@ def test_metrics_are_differentiable(model3d, results3d):
     rng = np.random.default_rng(0)
     x = x + 0.5 * jnp.asarray(rng.normal(size=x.shape))
     v = jnp.asarray(rng.normal(size=x.shape))
-    m = model3d.metrics
+    m = model3d.metrics_operator
     fs = {"bending angle": lambda m, y: m.bending_angle(y), "curvature": lambda m, y: m.curvature(y),
           "endoderm ratio": lambda m, y: m.width_ratios(y)["endoderm"], "volume": lambda m, y: m.volume_ratio(y)}
     for name, f in fs.items():

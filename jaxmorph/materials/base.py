@@ -32,6 +32,9 @@ def check_positive(name: str, value) -> None:
 
 
 def check_poisson(nu, compressible: bool = True) -> None:
+    """Raise ParameterError if a concrete ``nu`` is not finite or outside (-1, 0.5)."""
+    if not is_concrete(nu):
+        return
     v = np.asarray(nu, dtype=float)
     if not np.all(np.isfinite(v)):
         raise ParameterError("Poisson's ratio ν must be finite")

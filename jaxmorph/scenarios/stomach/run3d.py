@@ -22,9 +22,9 @@ from jaxmorph.io import atomic_write_json, atomic_write_text, prepare_output_dir
 from jaxmorph.io.records import NUMBER, environment
 from jaxmorph.scenarios.stomach.hypotheses import (BEND_TOL_DEG, WALL_TOL, Scenario, agrees, as_scenario,
                                                    bending_class, wall_agrees, wall_class)
-from jaxmorph.scenarios.stomach.model import Stomach3DModel
+from jaxmorph.scenarios.stomach.model import Stomach3D, stomach3d, stretch_theta
 from jaxmorph.scenarios.stomach.params import Stomach3DParams, validate_params3d
-from jaxmorph.solve import NewtonOptions
+from jaxmorph.solve import NewtonOptions, solve
 from jaxmorph.study import Column, Study, Table, Task, csv_text, sayer, step_reporter, yes_no
 
 __all__ = ["evaluate", "run_scenario", "run_many", "format_table", "summary_rows", "SUMMARY_COLUMNS"]
@@ -39,13 +39,13 @@ def _scenario_inputs(sc: Scenario) -> dict:
                 lambda_z=sc.lambdas[2])
 
 
-def evaluate(model: Stomach3DModel, scenario: Scenario, problem, result, seconds: float,
+def evaluate(model: Stomach3D, scenario: Scenario, problem, result, seconds: float,
              fields: dict | None = None) -> dict:
     """The record of one solved scenario: its measures (µm, degrees, Pa), the classification
     against the thesis, the solve's counts and timings. ``fields``: the solution's
     :func:`jaxmorph.fields.solution_fields`, computed here if not given."""
     x = model.mesh.points + result.u
-    m = model.metrics.evaluate(x, problem)
+    m = model.metrics_operator.evaluate(x, problem)
     fields = solution_fields(problem, result.u) if fields is None else fields
     cls = bending_class(m["bending_angle_deg"])
     rec = dict(
@@ -77,7 +77,7 @@ def evaluate(model: Stomach3DModel, scenario: Scenario, problem, result, seconds
     return rec
 
 
-def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3DModel | None = None,
+def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3D | None = None,
                  out_dir=None, plot: bool = True, progress: Callable[[str], None] | None = print,
                  opts: NewtonOptions = NewtonOptions()) -> dict:
     """Solve one scenario and return its record; with ``out_dir`` write ``<name>.vtu``,
@@ -88,13 +88,18 @@ def run_scenario(scenario: Scenario | str | Sequence[float], model: Stomach3DMod
     scenario = as_scenario(scenario)
     if out_dir is not None:
         prepare_output_dir(out_dir)  # before the solve, not after it
-    model = model or Stomach3DModel()
+    model = model or stomach3d()
     say = sayer(progress)
     say(f"[stomach3d] {scenario.name}: (λR, λh, λz) = {_fmt_lam(scenario.lambdas)} on {model.mesh.n_points * 3} DOFs "
         f"({model.mesh.cell_type}, {model.mesh.n_cells} cells)")
     t0 = time.perf_counter()
     try:
-        problem, result = model.solve(scenario.lambdas, opts=opts, progress=step_reporter("stomach3d", say))
+        # the scenario's left stretches on the model (right side and moduli at the model's values);
+        # the grown-but-undeformed tube is prestressed and its tangent indefinite: the
+        # continuation's tangent predictor (on by default) takes fig4.11 from 112 Newton
+        # iterations to 10
+        problem = model.problem(stretch_theta(scenario.lambdas))
+        result = solve(problem, opts=opts, steps=2, progress=step_reporter("stomach3d", say))
     except ConvergenceError as exc:
         raise ConvergenceError(f"stomach3d scenario {scenario.name} {_fmt_lam(scenario.lambdas)}: {exc}",
                                exc.result) from exc
@@ -216,7 +221,7 @@ def _failed(sc: Scenario, exc: Exception) -> dict:
 
 def run_many(scenarios: Sequence[Scenario | str], params: Stomach3DParams = Stomach3DParams(), out_dir=None,
              resume: bool = False, plot: bool = True, progress=print, opts: NewtonOptions = NewtonOptions(),
-             model: Stomach3DModel | None = None) -> list[dict]:
+             model: Stomach3D | None = None) -> list[dict]:
     """Run several scenarios on one model, writing each result and the summary as it finishes.
 
     With ``resume``, scenarios whose ``out_dir/<name>/result.json`` exists with the same inputs
@@ -228,7 +233,7 @@ def run_many(scenarios: Sequence[Scenario | str], params: Stomach3DParams = Stom
     if model is None:
         validate_params3d(params)
     out = prepare_output_dir(out_dir) if out_dir is not None else None  # before the model is built
-    model = model or Stomach3DModel(params)
+    model = model or stomach3d(params=params)
     study = Study("stomach3d", out, resume, RESUME_KEYS, say=progress,
                   inputs_of=lambda old: dict(lambdas=old["lambdas"], params=old["params"]),
                   load=lambda old: {k: v for k, v in old.items() if k not in ("solve", "environment")})

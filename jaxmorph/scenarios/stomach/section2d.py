@@ -41,7 +41,7 @@ import numpy as np
 
 from jaxmorph.constraints import fix
 from jaxmorph.errors import ParameterError
-from jaxmorph.growth import stretches_by_region
+from jaxmorph.model import RegionalSolid, regional_setup
 from jaxmorph.scenarios.stomach.geometry import section_mesh
 from jaxmorph.scenarios.stomach.hypotheses import BEND_TOL_DEG
 from jaxmorph.scenarios.stomach.metrics import section_metrics
@@ -51,7 +51,7 @@ from jaxmorph.solid import solid_problem
 
 __all__ = ["Case2D", "LAMBDA", "STUDIES", "WALL_CURVATURE_TOL", "compare_with_thesis", "growth_stretches",
            "resolve_study",
-           "Stomach2DModel"]
+           "Stomach2D", "Stomach2DModel"]
 
 
 @dataclass(frozen=True)
@@ -143,9 +143,36 @@ def resolve_study(name: str) -> list[Case2D]:
     return STUDIES[name][1]
 
 
+class Stomach2D(RegionalSolid):
+    """The section as a Model (built by :class:`Stomach2DModel`, ``.forward``): parameters
+    ``left:*`` and ``right:*`` stretches (the stomach halves; the liver never grows), ``endoderm:E``,
+    ``mesoderm:E``, ``liver:E``, ``all:nu``; every region (``mesoderm_left``, ``boundary_left``,
+    ...) may override its group. Frame: the global axes for isotropic growth (``lR`` along x,
+    ``lh`` along y), else the wall's (``lR`` through the wall, ``lh`` along it); ``lz`` out of plane.
+
+    Measures: ``curvature`` (1/µm) and ``turning_angle`` (rad) of the section's midline,
+    ``left_wall_curvature_change``, ``endoderm_ratio``, ``mesoderm_ratio`` (left/right widths),
+    ``area_ratio``."""
+
+    @property
+    def default_group(self) -> str:
+        return "left"
+
+    def measures(self, theta, u) -> dict:
+        m = self.setup.metrics
+        x = self.deformed(theta, u)
+        wall = m.wall_curvatures(x)
+        out = dict(curvature=m.curvature(x), turning_angle=m.turning_angle(x),
+                   left_wall_curvature_change=wall["left"] / self.setup.reference_left_curvature - 1.0,
+                   area_ratio=m.volume_ratio(x))
+        out.update({f"{k}_ratio": v for k, v in m.width_ratios(x).items()})
+        return out
+
+
 class Stomach2DModel:
-    """Mesh, pins and metrics of the section, built once; ``problem(case)`` sets growth and moduli
-    (same pattern and shapes, so every case reuses the compiled solver)."""
+    """Mesh, pins and metrics of the section, built once, and its Model (``forward``,
+    :class:`Stomach2D`); ``problem(case)`` is the Model's problem at the case's parameters
+    (:meth:`case_theta`; same pattern and shapes, so every case reuses the compiled solver)."""
 
     def __init__(self, params: Stomach2DParams = Stomach2DParams()):
         self.params = params
@@ -169,11 +196,27 @@ class Stomach2DModel:
         self.align_nodes = np.unique(self.mesh.cells[np.concatenate([self.mesh.region("endoderm_right"),
                                                                      self.mesh.region("mesoderm_right")])])
         # wall frames only where growth is anisotropic: isotropic in-plane growth is the same in
-        # any frame, and the global axes keep the default reading's numbers bit for bit
-        frames = None if params.growth_mode == "isotropic" else self.marks["wall_frames"]
+        # any frame, and the global axes keep the default reading's numbers bit for bit. The wall
+        # frame's columns are (tangent, normal, z); the Model's are (e_R, e_h, e_z) = (normal,
+        # tangent, z)
+        self.wall_frame = params.growth_mode != "isotropic"
+        frames = np.asarray(self.marks["wall_frames"])[..., [1, 0, 2]] if self.wall_frame else None
         self.base = solid_problem(self.mesh, self._material(100.0, 100.0), self.bcs, frames=frames,
                                   plane=params.plane)
         self.n_quad = self.base.wdet.shape[1]
+        law = params.material
+        liver = ("liver",) if self.mesh.region("liver").size else ()
+        setup = regional_setup(self.mesh, self.base, lambda E, nu: material_law(E, nu, law),
+                               {"left": ("endoderm_left", "mesoderm_left"), "right": ("endoderm_right", "mesoderm_right"),
+                                "endoderm": ("endoderm_left", "endoderm_right"),
+                                "mesoderm": ("mesoderm_left", "mesoderm_right"), "all": tuple(self.mesh.regions)},
+                               {"lR": ("left", "right"), "lh": ("left", "right"), "lz": ("left", "right"),
+                                "E": ("endoderm", "mesoderm") + liver, "nu": ("all",)},
+                               metrics=self.metrics, reference_left_curvature=float(self.reference["wall_curvatures"]["left"]))
+        values = {f"{g}:{q}": np.float64(1.0) for g in ("left", "right") for q in ("lR", "lh", "lz")}
+        values |= {"endoderm:E": np.float64(params.E_endoderm), "mesoderm:E": np.float64(params.E_mesoderm),
+                   "all:nu": np.float64(params.nu)} | ({"liver:E": np.float64(params.E_liver)} if liver else {})
+        self.forward = Stomach2D(values=values, setup=setup)
 
     def _material(self, E_in, E_out):
         p = self.params
@@ -182,7 +225,15 @@ class Stomach2DModel:
         E[self.mesh.region("liver")] = float(p.E_liver)
         return material_law(E, p.nu, p.material)
 
+    def case_theta(self, case: Case2D) -> dict:
+        """The Model's parameters of ``case``: its regions' stretches (:func:`growth_stretches`, in
+        the Model's frame order) and the layers' moduli."""
+        th = {"endoderm:E": case.E_endoderm, "mesoderm:E": case.E_mesoderm}
+        for reg, lam in case.grow:
+            a1, a2, a3 = growth_stretches(self.params, lam)
+            lR, lh = (a2, a1) if self.wall_frame else (a1, a2)
+            th.update({f"{reg}:lR": lR, f"{reg}:lh": lh, f"{reg}:lz": a3})
+        return th
+
     def problem(self, case: Case2D):
-        vals = {reg: growth_stretches(self.params, lam) for reg, lam in case.grow}
-        st = stretches_by_region(self.mesh, self.n_quad, vals)
-        return self.base.with_material(self._material(case.E_endoderm, case.E_mesoderm)).with_stretches(st)
+        return self.forward.problem(self.case_theta(case))
