@@ -267,7 +267,10 @@ def cmd_sweep(args) -> int:
     if (out / "sweep.jsonl").exists() and not args.resume:
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} exists; pass --resume to continue that sweep, "
                              f"or choose another --out")
-    spec = ModelSpec.of(str(args.model), _assignments(args.set, "--set"), **_model_options(args))
+    from jaxmorph.solve import linear
+
+    spec = ModelSpec.of(str(args.model), _assignments(args.set, "--set"), linear._PROCESS_DEFAULT["name"],
+                        **_model_options(args))
     from jaxmorph.inverse.sweep import _BUILT
 
     model = _model(args)  # built once here (in-process sweeps use it), names checked before workers start

@@ -101,11 +101,13 @@ class ModelSpec:
     name: str
     options: tuple = field(default_factory=tuple)  # sorted (key, value) pairs
     values: tuple = field(default_factory=tuple)  # sorted (name, value) pairs
+    #: the backend ``Auto()`` resolves to in the worker (the client's :func:`jaxmorph.configure`)
+    solver: str | None = None
 
     @classmethod
-    def of(cls, name: str, values: dict | None = None, **options) -> "ModelSpec":
+    def of(cls, name: str, values: dict | None = None, solver: str | None = None, **options) -> "ModelSpec":
         return cls(str(name), tuple(sorted((k, v) for k, v in options.items() if v is not None)),
-                   tuple(sorted((values or {}).items())))
+                   tuple(sorted((values or {}).items())), solver)
 
     def build(self):
         from jaxmorph.models import build
@@ -198,9 +200,10 @@ def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None,
     A task holds several points because the worker's communication with the client while it
     solves slows its solves (its event loop and the solver's host calls share one core and the
     GIL): per-point tasks took 0.45 s a point against 0.33 s on the coarse stomach."""
-    from jaxmorph import compilation_cache
+    from jaxmorph.settings import configure
 
-    compilation_cache.enable()
+    # a worker is part of a CLI run: every program cached, malloc tuned, the client's solver
+    configure(cache=True, malloc=True, min_compile_seconds=0.0, linear_solver=spec.solver if isinstance(spec, ModelSpec) else None)
     model = _model_for(spec) if isinstance(spec, ModelSpec) else spec
     state = None if prev_result is None else prev_result[1]
     out = []

@@ -2,29 +2,24 @@
 
 Importing the package switches JAX to double precision (``jax_enable_x64``): growth problems at
 finite strain and the relative residuals of 1e-10 that the verification asks for need float64.
-It also turns on JAX's persistent compilation cache in ``~/.cache/jaxmorph/xla`` (see
-:mod:`jaxmorph.compilation_cache`; ``JAXMORPH_CACHE_DIR`` moves it, ``=off`` leaves it off), and
-on glibc fixes malloc's mmap threshold at 4 MiB so that large freed blocks go back to the system
-(:mod:`jaxmorph.malloc`; ``JAXMORPH_MMAP_THRESHOLD=off`` leaves malloc alone).
+That is all an import changes in the process. :func:`configure` turns on what a long run wants
+(the ``jaxmorph`` command calls it): JAX's persistent compilation cache in
+``~/.cache/jaxmorph/xla`` (:mod:`jaxmorph.compilation_cache`; ``JAXMORPH_CACHE_DIR`` moves it,
+``=off`` leaves it off), glibc's mmap threshold fixed at 4 MiB so that large freed blocks go back
+to the system (:mod:`jaxmorph.malloc`; ``JAXMORPH_MMAP_THRESHOLD=off`` leaves malloc alone), and
+the linear solver that ``Auto()`` picks in this process.
 """
 
-from jaxmorph import malloc as _malloc
-
-_malloc.enable_default()  # before the large allocations of set-up and solve
-
-import jax as _jax  # noqa: E402
+import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
-
-from jaxmorph import compilation_cache as _cc  # noqa: E402
-
-_cc.enable_default()  # the persistent compilation cache (JAXMORPH_CACHE_DIR=off: not used)
 
 __version__ = "0.1.0"
 
 from jaxmorph.mesh import Mesh  # noqa: E402
+from jaxmorph.settings import configure  # noqa: E402
 
-__all__ = ["Mesh", "Model", "models", "__version__"]
+__all__ = ["Mesh", "Model", "configure", "models", "__version__"]
 
 _LAZY = {"Model": ("jaxmorph.model", "Model"), "models": ("jaxmorph.models", None)}
 

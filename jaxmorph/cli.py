@@ -119,18 +119,24 @@ def refuse(args, exc: BaseException) -> int:
 
 
 def check_environment() -> None:
-    """Environment variables that would only fail deep inside a solve: checked at start."""
+    """The command's process settings (:func:`jaxmorph.configure`): malloc tuning, and the linear
+    solver of ``JAXMORPH_LINEAR_SOLVER`` — checked here, at start, not deep inside a solve. The
+    compilation cache is turned on when the run starts (:func:`start_run`)."""
+    from jaxmorph.settings import configure
+
     name = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
     if not name or name == "auto":
+        configure(cache=False, malloc=True, linear_solver="auto")
         return
     from jaxmorph.solve.linear import available_backends
 
     known = available_backends()
     if name not in known:
-        hint = (" ('cg', the JAX-native solver, is chosen with NewtonOptions(linear_solver='cg'), not through "
+        hint = (" ('cg', the JAX-native solver, is chosen with NewtonOptions(linear_solver=CG()), not through "
                 "this variable, which names a host direct solver)") if name == "cg" else ""
         raise ParameterError(f"environment variable JAXMORPH_LINEAR_SOLVER={name!r} names no linear solver "
                              f"installed here; known here: {', '.join(known + ['auto'])} (or unset it){hint}")
+    configure(cache=False, malloc=True, linear_solver=name)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -364,8 +370,10 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_cmd_verify)
     _add_stomach_parsers(sub)
     _add_lung_parser(sub)
+    from jaxmorph.cli_solve import register as _add_solve_parser
     from jaxmorph.inverse.cli import register as _add_inverse_parsers
 
+    _add_solve_parser(sub)
     _add_inverse_parsers(sub)
     for sp in sub.choices.values():  # --debug after the command works too
         sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -389,6 +397,9 @@ def main(argv=None) -> int:
     prog = f"jaxmorph {args.command}"
     args._started = False
     args._on_start = _enable_cache
+    from jaxmorph.solve import linear
+
+    saved = dict(linear._PROCESS_DEFAULT)  # a command's solver choice ends with it (main() in tests)
     try:
         check_environment()
         return int(args.func(args) or 0)
@@ -403,6 +414,8 @@ def main(argv=None) -> int:
             raise
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return FAILED if args._started else USAGE
+    finally:
+        linear._PROCESS_DEFAULT.update(saved)
 
 
 if __name__ == "__main__":

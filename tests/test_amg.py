@@ -8,6 +8,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+
 import pytest
 import scipy.sparse as sp
 
@@ -132,7 +133,7 @@ def test_krylov_failure_is_a_clear_error():
 
 
 def test_automatic_choice_by_size(monkeypatch):
-    monkeypatch.delenv("JAXMORPH_LINEAR_SOLVER", raising=False)
+    monkeypatch.setitem(linear._PROCESS_DEFAULT, "name", None)
     direct = linear.default_backend_name()
     assert direct != "amg"
     big = linear.AMG_MIN_DOFS
@@ -145,7 +146,10 @@ def test_automatic_choice_by_size(monkeypatch):
     assert linear.default_backend_name(small) == direct
     # not a displacement field (transport, shell directors): no rigid-body modes, no AMG
     assert linear.default_backend_name(linear.SparsePattern(big, indptr, cols)) == direct
+    # the library never reads JAXMORPH_LINEAR_SOLVER: the CLI passes it to jaxmorph.configure
     monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "amg")
+    assert linear.default_backend_name(small) == direct
+    jaxmorph.configure(cache=False, malloc=False, linear_solver="amg")
     assert linear.default_backend_name(small) == "amg"
 
 

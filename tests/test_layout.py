@@ -20,12 +20,12 @@ RANKS = [
     ["elements"],
     ["mesh"],
     ["materials", "growth", "constraints"],
-    ["solve"],
+    ["solve", "settings"],
     ["solid", "shell", "transport", "fields"],
     ["metrics", "plot", "study", "model"],
     ["scenarios"],
     ["models"],
-    ["verify", "cli", "cli_args", "inverse"],
+    ["verify", "cli", "cli_args", "cli_solve", "inverse"],
 ]
 RANK = {name: r for r, names in enumerate(RANKS) for name in names}
 

@@ -102,9 +102,21 @@ def test_registry_and_default():
         linear.make_backend("no-such-solver", pattern)
 
 
-def test_default_env_override(monkeypatch):
-    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "superlu")
+def test_process_default_set_by_configure(monkeypatch):
+    import jaxmorph
+    from jaxmorph.solve import Auto, NewtonOptions, Pardiso, SuperLU
+    from jaxmorph.solve.solvers import as_solver, solver_name
+
+    monkeypatch.setitem(linear._PROCESS_DEFAULT, "name", None)
+    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "superlu")  # read by the CLI only
+    assert linear.default_backend_name() == available_backends()[0]
+    jaxmorph.configure(cache=False, malloc=False, linear_solver="superlu")
     assert linear.default_backend_name() == "superlu"
+    with pytest.raises(ValueError, match="unknown linear solver 'nope'"):
+        jaxmorph.configure(cache=False, malloc=False, linear_solver="nope")
+    # solver objects: static, hashable, equal by kind; names are a shorthand
+    assert NewtonOptions().linear_solver == Auto() and hash(Pardiso()) == hash(Pardiso())
+    assert as_solver("superlu") == SuperLU() and solver_name(Pardiso()) == "pardiso" and solver_name(None) == "auto"
 
 
 @pytest.mark.parametrize("name", NAMES)

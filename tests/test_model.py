@@ -208,3 +208,32 @@ def test_user_model_file_grows_a_box_exactly(tmp_path):
     (tmp_path / "out.toml").write_text('[mesh]\nfile = "../elsewhere/box.vtu"\n')
     with pytest.raises(ParameterError, match="outside the model file's folder"):
         load_model_file(tmp_path / "out.toml")
+
+
+def test_jaxmorph_solve_runs_a_model_file(tmp_path, capsys):
+    from jaxmorph.cli import main
+
+    mesh, _ = _free_box()
+    write_mesh(tmp_path / "box.vtu", mesh)
+    (tmp_path / "m.toml").write_text('[mesh]\nfile = "box.vtu"\n[material]\nE = 5.0\n'
+                                     '[[bc]]\nfacets = "xmin"\ncomponents = [0]\n[[bc]]\nfacets = "ymin"\n'
+                                     'components = [1]\n[[bc]]\nfacets = "zmin"\ncomponents = [2]\n')
+    rc = main(["solve", str(tmp_path / "m.toml"), "--set", "lR=1.2", "--set", "lh=1.2", "--set", "lz=1.2",
+               "--out", str(tmp_path / "o")])
+    assert rc == 0
+    rec = json.loads((tmp_path / "o" / "result.json").read_text())
+    assert abs(rec["measures"]["volume_ratio"] - 1.728) < 1e-9 and (tmp_path / "o" / "solution.vtu").exists()
+    assert main(["solve", str(tmp_path / "m.toml"), "--set", "b:lz=0", "--out", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "b:lz" in err[0] and "> 0" in err[0]
+
+
+def test_import_sets_float64_and_nothing_else():
+    import subprocess
+    import sys
+
+    code = ("import jaxmorph, jax; from jaxmorph import malloc; from jaxmorph.solve import linear; "
+            "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir, malloc._enabled, "
+            "linear._PROCESS_DEFAULT['name'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.split() == ["True", "None", "False", "None"], out.stdout + out.stderr

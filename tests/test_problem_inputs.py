@@ -62,9 +62,13 @@ def test_per_cell_modulus_of_the_right_length_is_used():
 
 
 def test_unknown_linear_solver_is_refused_before_solving(monkeypatch):
-    from jaxmorph.solve import solve
+    from jaxmorph.solve import NewtonOptions, solve
 
     p = solid_problem(MESH, MAT, BCS, stretches=[1.1, 1.0, 1.0])
-    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "bogus")
-    with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .JAXMORPH_LINEAR_SOLVER"):
+    with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .linear_solver"):
+        solve(p, opts=NewtonOptions(linear_solver="bogus"))
+    from jaxmorph.solve import linear
+
+    monkeypatch.setitem(linear._PROCESS_DEFAULT, "name", "bogus")  # a default no backend has
+    with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .the process default"):
         solve(p)

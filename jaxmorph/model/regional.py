@@ -73,11 +73,12 @@ class RegionalSolid(Model):
     @property
     def names(self) -> tuple[str, ...]:
         memo = self.setup.memo
-        if "names" not in memo:
+        key = ("names", tuple(self.values))  # models that share a set-up may differ in their defaults
+        if key not in memo:
             extra = [f"{g}:{q}" for q in STRETCHES + MATERIAL for g in self.setup.groups
                      if f"{g}:{q}" not in self.values]
-            memo["names"] = tuple(self.values) + tuple(extra)
-        return memo["names"]
+            memo[key] = tuple(self.values) + tuple(extra)
+        return memo[key]
 
     def field_size(self, name: str) -> int | None:
         g, _ = split_name(name)

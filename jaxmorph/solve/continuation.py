@@ -28,6 +28,7 @@ from jaxmorph.solve.linsolve import held_solve, linear_solve
 from jaxmorph.solve.newton import CONVERGED, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
 from jaxmorph.solve.progress import emit
+from jaxmorph.solve.solvers import solver_name
 
 #: outcomes of a continuation
 RUNNING, REACHED, STEP_TOO_SMALL, TOO_MANY_ATTEMPTS, TOO_MANY_FAILURES = -1, 0, 1, 2, 3
@@ -156,7 +157,7 @@ def predictor(path: EnergyProblem, u, s, ds, opts: NewtonOptions, held=False):
     def assembled(_):
         return linear_solve(path.pattern, opts.linear_solver, path.hessian_values(u, s), -g_s, reuse=True)
 
-    if held is False or opts.linear_solver == "cg":
+    if held is False or solver_name(opts.linear_solver) == "cg":
         d = assembled(None)
     else:
         d_held = held_solve(path.pattern, opts.linear_solver, -g_s)

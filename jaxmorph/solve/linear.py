@@ -15,7 +15,6 @@ call, :mod:`jaxmorph.solve.hostcall`); the JAX-native Krylov solver is :mod:`jax
 from __future__ import annotations
 
 import hashlib
-import os
 import threading
 import weakref
 
@@ -26,7 +25,7 @@ from jaxmorph.solve.backends import INSTALLED, HostBackend, LinearSolverError, S
 
 __all__ = ["AMG_MIN_DOFS", "BACKENDS", "HostBackend", "LinearSolverError", "PREFERENCE", "SingularMatrixError",
            "SparsePattern", "available_backends", "default_backend_name", "make_backend",
-           "pattern_by_digest", "register_backend"]
+           "pattern_by_digest", "register_backend", "set_default_backend"]
 
 
 class _SolverStore:
@@ -185,17 +184,33 @@ def available_backends() -> list[str]:
 AMG_MIN_DOFS = 250_000
 
 
+#: the process default of the automatic choice (None: measured preference below); set by
+#: :func:`jaxmorph.configure` (the CLI passes ``JAXMORPH_LINEAR_SOLVER`` there), never read from
+#: the environment by the library
+_PROCESS_DEFAULT: dict = {"name": None}
+
+
+def set_default_backend(name: str | None) -> None:
+    """Make ``name`` what ``Auto()`` resolves to in this process (None / ``"auto"``: the measured
+    choice); ValueError for a backend not installed here."""
+    if name in (None, "", "auto"):
+        _PROCESS_DEFAULT["name"] = None
+        return
+    if name not in BACKENDS:
+        raise ValueError(f"unknown linear solver {name!r}; available here: {available_backends()}")
+    _PROCESS_DEFAULT["name"] = name
+
+
 def default_backend_name(pattern: SparsePattern | None = None) -> str:
     """The fastest correct backend installed here for ``pattern`` (measurements:
     benchmarks/bench_linear.py, benchmarks/README.md "Large meshes").
 
     A direct factorisation (the first of :data:`PREFERENCE` installed); the AMG backend for a
     displacement pattern of at least :data:`AMG_MIN_DOFS` rows (without ``pattern``: the
-    direct choice). ``JAXMORPH_LINEAR_SOLVER`` in the environment overrides the choice.
+    direct choice). A process default set by :func:`set_default_backend` overrides the choice.
     """
-    env = os.environ.get("JAXMORPH_LINEAR_SOLVER", "").strip()
-    if env and env != "auto":
-        return env
+    if _PROCESS_DEFAULT["name"] is not None:
+        return _PROCESS_DEFAULT["name"]
     if (pattern is not None and "amg" in BACKENDS and pattern.n >= AMG_MIN_DOFS
             and pattern.dof_coordinates is not None):
         return "amg"

@@ -23,6 +23,7 @@ from jaxtyping import Array, Float
 from jaxmorph.solve.krylov import cg_solve, csr_matvec
 import jaxmorph.solve.hostcall as hostcall
 from jaxmorph.solve.linear import SparsePattern, pattern_by_digest
+from jaxmorph.solve.solvers import solver_name
 
 __all__ = ["linear_solve", "symmetric_solve", "release"]
 
@@ -51,17 +52,19 @@ def _host_solve(pattern: SparsePattern, name: str, reuse: bool, data: np.ndarray
     return np.ascontiguousarray(x).reshape(batch + (pattern.n,))
 
 
-def check_solver_name(name: str, pattern: SparsePattern | None = None) -> None:
-    """Refuse an unknown backend name (an argument or ``JAXMORPH_LINEAR_SOLVER``) when the solve
-    is traced, not as an error buried in a failed host callback."""
+def check_solver_name(name, pattern: SparsePattern | None = None) -> str:
+    """The backend name of ``name`` (a solver object or name); an unknown backend is refused when
+    the solve is traced, not as an error buried in a failed host callback."""
     from jaxmorph.errors import ParameterError
     from jaxmorph.solve.linear import BACKENDS, default_backend_name
 
-    resolved = default_backend_name(pattern) if name in (None, "auto") else name
+    name = solver_name(name)
+    resolved = default_backend_name(pattern) if name == "auto" else name
     if resolved not in BACKENDS:
-        src = "JAXMORPH_LINEAR_SOLVER" if name in (None, "auto") else "linear_solver"
+        src = "the process default (jaxmorph.configure)" if name == "auto" else "linear_solver"
         raise ParameterError(f"unknown linear solver {resolved!r} ({src}); available here: "
-                             f"{sorted(BACKENDS)} (or 'cg' as NewtonOptions(linear_solver='cg'))")
+                             f"{sorted(BACKENDS)} (or CG(), the JAX-native solver)")
+    return name
 
 
 def _solve_target(args, rets, attrs) -> None:
@@ -79,12 +82,12 @@ hostcall.register("jaxmorph_linear_solve", _solve_target)
 hostcall.register("jaxmorph_held_solve", _held_target)
 
 
-def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], b: Float[Array, " n"],
+def linear_solve(pattern: SparsePattern, name, data: Float[Array, " nnz"], b: Float[Array, " n"],
                  reuse: bool = False, rtol=None, accuracy: float | None = None) -> Float[Array, " n"]:
     """``K(data)⁻¹ b`` for the symmetric matrix with values ``data`` on ``pattern``.
 
-    ``name``: ``"cg"`` for the JAX-native conjugate gradients, else a host backend name (or
-    ``"auto"``) called as one XLA custom call (:mod:`~jaxmorph.solve.hostcall`: cacheable, unlike
+    ``name``: a :class:`~jaxmorph.solve.solvers.LinearSolver` or its name — :class:`CG` for the
+    JAX-native conjugate gradients, else a host backend called as one XLA custom call (:mod:`~jaxmorph.solve.hostcall`: cacheable, unlike
     ``pure_callback``). Vmappable: a batch of right-hand sides with one matrix is one multi-RHS
     back-substitution. A failed factorisation returns NaN (the backend keeps the reason in
     ``last_error``), which Newton reports as a singular tangent.
@@ -94,9 +97,9 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
     ``accuracy`` (static): the relative residual that suffices from fresh factors (a Newton
     direction; refinement of mixed-precision factors stops there), None: working precision.
     """
-    if name == "cg":
+    if solver_name(name) == "cg":
         return cg_solve(pattern, data, b)
-    check_solver_name(name, pattern)
+    name = check_solver_name(name, pattern)
     out = jax.ShapeDtypeStruct(b.shape, jnp.float64)
     args = (data, b) if rtol is None else (data, b, jnp.asarray(rtol, jnp.float64))
     return hostcall.call("jaxmorph_linear_solve", out, *args, vmap_method="expand_dims",
@@ -107,7 +110,7 @@ def linear_solve(pattern: SparsePattern, name: str, data: Float[Array, " nnz"], 
 def held_solve(pattern: SparsePattern, name: str, b: Float[Array, " n"]) -> Float[Array, " n"]:
     """The factors the solver holds on ``pattern`` applied to ``b`` — an approximate solve with
     whatever matrix was factorised last, no assembly, no refinement; NaN if none is held."""
-    check_solver_name(name, pattern)
+    name = check_solver_name(name, pattern)
     return hostcall.call("jaxmorph_held_solve", jax.ShapeDtypeStruct(b.shape, jnp.float64), b,
                          pattern=pattern.digest, solver=str(name))
 

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmorph.solve.linsolve import linear_solve
+from jaxmorph.solve.solvers import Auto, LinearSolver
 
 #: status codes of one Newton solve
 CONVERGED, MAX_ITER, LINE_SEARCH_FAILED, NOT_FINITE, STAGNATED = 0, 1, 2, 3, 4
@@ -46,8 +47,9 @@ class NewtonOptions(eqx.Module):
     #: ``progress_ratio`` × its start (None: no such test)
     progress_window: int | None = eqx.field(static=True, default=8)
     progress_ratio: float = eqx.field(static=True, default=0.5)
-    #: "auto" (fastest installed direct solver), a backend name, or "cg" (JAX-native)
-    linear_solver: str = eqx.field(static=True, default="auto")
+    #: a :class:`~jaxmorph.solve.solvers.LinearSolver` (default :class:`Auto`: the fastest
+    #: installed direct solver; :class:`CG`: JAX-native), or its name as a shorthand
+    linear_solver: LinearSolver | str = eqx.field(static=True, default=Auto())
     #: inexact Newton with lagged factors: solve each direction to the relative residual
     #: ``min(forcing, ‖r‖/r_ref)`` by refinement with the factors already held (from the last
     #: iterate, step or nearby solve), refactorising only when that fails. The outer test is
