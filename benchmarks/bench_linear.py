@@ -1,4 +1,4 @@
-"""Benchmark of the host direct solvers (``jaxmorph.solve.linear.BACKENDS``).
+"""Benchmark of the host direct solvers (``jaxmorph.solve.pattern.BACKENDS``).
 
 Matrices: linear elasticity (E = 1, ν = 0.3) on the unit cube, structured box split into 6 tets
 per hex (Kuhn split, all sharing the main diagonal), P1 (tet4) or P2 (tet10), symmetry planes
@@ -211,7 +211,7 @@ def indefinite(K: sp.csr_matrix, negative: int = 5) -> sp.csr_matrix:
     modest condition number (the cube's symmetry makes many eigenvalues double)."""
     import scipy.sparse.linalg as spla
 
-    from jaxmorph.solve import linear
+    from jaxmorph.solve import pattern as linear
 
     pattern = linear.SparsePattern(K.shape[0], K.indptr, K.indices)
     be = linear.make_backend(None, pattern)
@@ -241,7 +241,8 @@ def _rss_now_mb() -> float:
 
 
 def _backend_class(name: str):
-    from jaxmorph.solve import backends, linear
+    from jaxmorph.solve import backends
+    from jaxmorph.solve import pattern as linear
 
     return linear.BACKENDS.get(name) or backends.EXTRA_BACKENDS[name]
 
@@ -249,7 +250,7 @@ def _backend_class(name: str):
 def _measure(backend_name: str, size: str, cache_dir: str, q) -> None:
     """Child process: load the matrix, time analysis / factorisation / solve."""
     try:
-        from jaxmorph.solve import linear
+        from jaxmorph.solve import pattern as linear
 
         element, n = SIZES[size]
         K = cached_matrix(size, cache_dir)
@@ -295,7 +296,7 @@ def _measure(backend_name: str, size: str, cache_dir: str, q) -> None:
 def _overhead(backend_name: str, q) -> None:
     """Child process: median time of 50 factorise+solve calls on a ~500-DOF P1 problem."""
     try:
-        from jaxmorph.solve import linear
+        from jaxmorph.solve import pattern as linear
 
         K = elasticity_matrix(5, "tet4")  # 540 DOFs
         pattern = linear.SparsePattern(K.shape[0], K.indptr, K.indices)
@@ -323,7 +324,7 @@ def _leak(backend_name: str, cache_dir: str, q) -> None:
     try:
         import gc
 
-        from jaxmorph.solve import linear
+        from jaxmorph.solve import pattern as linear
 
         K = cached_matrix("p1-5k", cache_dir)
         pattern = linear.SparsePattern(K.shape[0], K.indptr, K.indices)
@@ -427,7 +428,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
 
-    from jaxmorph.solve import linear
+    from jaxmorph.solve import pattern as linear
 
     from jaxmorph.solve import backends as _bk
 

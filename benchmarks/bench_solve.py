@@ -62,7 +62,7 @@ def run_one(problem: str, n: int, cell_type: str, solver: str, rtol: float, step
         solve_s = time.perf_counter() - t0
         compile_s = max(first_s - solve_s, 0.0)
     x = mesh.points + r.u
-    from jaxmorph.solve.linear import default_backend_name
+    from jaxmorph.solve.pattern import default_backend_name
 
     name = default_backend_name(p.pattern) if solver == "auto" else solver
     out = dict(problem=problem, n=n, cell_type=cell_type, steps=steps, predictor=predictor,
@@ -92,7 +92,7 @@ def overhead(repeat: int = 20) -> list[dict]:
     from jaxmorph.mesh import box, unit_square
     from jaxmorph.solid import solid_problem
     from jaxmorph.solve import NewtonOptions, solve
-    from jaxmorph.solve.linear import default_backend_name
+    from jaxmorph.solve.pattern import default_backend_name
 
     rows = []
     cases = [("square tri3 16x16", unit_square(16), [symmetry("left", 0), symmetry("bottom", 1)], [2.0, 0.5, 1.0]),

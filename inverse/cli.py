@@ -267,7 +267,7 @@ def cmd_sweep(args) -> int:
     if (out / "sweep.jsonl").exists() and not args.resume:
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} exists; pass --resume to continue that sweep, "
                              f"or choose another --out")
-    from jaxmorph.solve import linear
+    from jaxmorph.solve import pattern as linear
 
     spec = ModelSpec.of(str(args.model), _assignments(args.set, "--set"), linear._PROCESS_DEFAULT["name"],
                         **_model_options(args))

@@ -378,11 +378,6 @@ def chamfer(x, target):
     return 0.5 * (jnp.mean(jnp.min(d2, axis=1)) + jnp.mean(jnp.min(d2, axis=0)))
 
 
-def landmark_loss(x, indices, points):
-    """Mean squared distance of the nodes ``indices`` from their landmark ``points``."""
-    return jnp.mean(jnp.sum((jnp.asarray(x)[jnp.asarray(indices)] - jnp.asarray(points)) ** 2, axis=-1))
-
-
 def chamfer_residuals(x, target):
     """Closest-point distances both ways, scaled so that ½‖r‖² equals :func:`chamfer`
     (a residual vector for Gauss–Newton)."""

@@ -128,7 +128,7 @@ def check_environment() -> None:
     if not name or name == "auto":
         configure(cache=False, malloc=True, linear_solver="auto")
         return
-    from jaxmorph.solve.linear import available_backends
+    from jaxmorph.solve.pattern import available_backends
 
     known = available_backends()
     if name not in known:
@@ -397,7 +397,7 @@ def main(argv=None) -> int:
     prog = f"jaxmorph {args.command}"
     args._started = False
     args._on_start = _enable_cache
-    from jaxmorph.solve import linear
+    from jaxmorph.solve import pattern as linear
 
     saved = dict(linear._PROCESS_DEFAULT)  # a command's solver choice ends with it (main() in tests)
     try:

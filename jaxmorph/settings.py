@@ -25,7 +25,7 @@ def configure(cache: bool = True, malloc: bool = True, linear_solver: str | None
 
     from jaxmorph import compilation_cache
     from jaxmorph import malloc as _malloc
-    from jaxmorph.solve.linear import set_default_backend
+    from jaxmorph.solve.pattern import set_default_backend
 
     out = {}
     if malloc:

@@ -17,7 +17,8 @@ from jaxmorph.constraints import symmetry
 from jaxmorph.materials import NeoHookean
 from jaxmorph.mesh import box
 from jaxmorph.solid import solid_problem
-from jaxmorph.solve import NewtonOptions, linear, solve
+from jaxmorph.solve import NewtonOptions, solve
+from jaxmorph.solve import pattern as linear
 from jaxmorph.solve.backends.amg import AMGBackend, rigid_body_modes
 from jaxmorph.errors import JaxmorphError
 from jaxmorph.solve.backends.base import LinearSolverError, variant

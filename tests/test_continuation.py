@@ -15,7 +15,7 @@ from jaxmorph.mesh import rectangle
 from jaxmorph.solid import solid_problem
 from jaxmorph.solve import Start, solve
 from jaxmorph.solve.implicit import at_equilibrium, equilibrium, equilibrium_with_status
-from jaxmorph.solve.linsolve import release
+from jaxmorph.solve.linear_solve import release
 
 MESH = rectangle(12, 2, (1.0, 0.1), "tri6")
 LOW = np.asarray(MESH.points[MESH.cells[:, :3], 1].mean(axis=1) < 0.05)

@@ -12,8 +12,8 @@ import pytest
 import scipy.sparse as sp
 
 from jaxmorph.errors import JaxmorphError
-from jaxmorph.solve import linear
-from jaxmorph.solve.linear import LinearSolverError, SingularMatrixError, available_backends
+from jaxmorph.solve import pattern as linear
+from jaxmorph.solve.pattern import LinearSolverError, SingularMatrixError, available_backends
 
 NAMES = sorted(linear.BACKENDS)
 

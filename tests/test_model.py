@@ -232,7 +232,7 @@ def test_import_sets_float64_and_nothing_else():
     import subprocess
     import sys
 
-    code = ("import jaxmorph, jax; from jaxmorph import malloc; from jaxmorph.solve import linear; "
+    code = ("import jaxmorph, jax; from jaxmorph import malloc; from jaxmorph.solve import pattern as linear; "
             "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir, malloc._enabled, "
             "linear._PROCESS_DEFAULT['name'])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -67,7 +67,7 @@ def test_unknown_linear_solver_is_refused_before_solving(monkeypatch):
     p = solid_problem(MESH, MAT, BCS, stretches=[1.1, 1.0, 1.0])
     with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .linear_solver"):
         solve(p, opts=NewtonOptions(linear_solver="bogus"))
-    from jaxmorph.solve import linear
+    from jaxmorph.solve import pattern as linear
 
     monkeypatch.setitem(linear._PROCESS_DEFAULT, "name", "bogus")  # a default no backend has
     with pytest.raises(ParameterError, match="unknown linear solver 'bogus' .the process default"):

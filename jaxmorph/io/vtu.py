@@ -9,7 +9,6 @@ import numpy as np
 
 from jaxmorph.io.atomic import atomic_path
 
-MESHIO_TYPES = {"tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10": "tetra10"}
 
 
 def write_solution(path, mesh, u, cell_data: dict | None = None, point_data: dict | None = None) -> Path:
@@ -39,7 +38,7 @@ def write_solution(path, mesh, u, cell_data: dict | None = None, point_data: dic
         flag[np.asarray(cells)] = 1
         cdata[f"region:{name}"] = flag
     cdata.update(cell_data or {})
-    m = meshio.Mesh(pts, [(MESHIO_TYPES[mesh.cell_type], mesh.cells)], point_data=pdata,
+    m = meshio.Mesh(pts, [(mesh.meshio_type, mesh.cells)], point_data=pdata,
                     cell_data={k: [np.asarray(v)] for k, v in cdata.items()},
                     field_data={f"units:length:{mesh.units}": np.array([0, 0])})
     return write_meshio(path, m)

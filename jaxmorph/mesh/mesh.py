@@ -6,15 +6,12 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float, Int
 
+from jaxmorph.elements.reference import CELL_ELEMENTS, ELEMENTS, Element
 from jaxmorph.errors import MeshError, RegionError
 
-#: cell type -> (spatial dimension, nodes per cell, facet cell type)
-CELL_TYPES: dict[str, tuple[int, int, str]] = {
-    "tri3": (2, 3, "line2"),
-    "tri6": (2, 6, "line3"),
-    "tet4": (3, 4, "tri3"),
-    "tet10": (3, 10, "tri6"),
-}
+#: cell type -> (spatial dimension, nodes per cell, facet cell type), from the element objects
+CELL_TYPES: dict[str, tuple[int, int, str]] = {n: (ELEMENTS[n].dim, ELEMENTS[n].n_nodes, ELEMENTS[n].facet)
+                                               for n in CELL_ELEMENTS}
 
 
 class Mesh(eqx.Module):
@@ -60,6 +57,15 @@ class Mesh(eqx.Module):
     @property
     def n_cells(self) -> int:
         return int(self.cells.shape[0])
+
+    @property
+    def element(self) -> Element:
+        """The element object of the cell type (shape functions, facets, file names)."""
+        return ELEMENTS[self.cell_type]
+
+    @property
+    def meshio_type(self) -> str:
+        return ELEMENTS[self.cell_type].meshio
 
     @property
     def facet_type(self) -> str:

@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from jaxmorph.mesh.intersection import p2_to_linear
+from jaxmorph.mesh.mesh import CELL_TYPES
 from jaxmorph.mesh.topology import boundary_facets
 from jaxmorph.mesh.tritri import triangle_intersections
 
-_CELL_TYPE = {(2, 3): "tri3", (2, 6): "tri6", (3, 4): "tet4", (3, 10): "tet10"}
+_CELL_TYPE = {(d, k): n for n, (d, k, _) in CELL_TYPES.items()}
 
 
 def _segments(facets: np.ndarray) -> np.ndarray:

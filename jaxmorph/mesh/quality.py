@@ -57,9 +57,6 @@ def cell_quality(mesh: Mesh) -> np.ndarray:
     return np.where(l2 > 0, q, 0.0)
 
 
-#: local node permutation that swaps vertices 1 and 2 (and the midpoints with them)
-_SWAP12 = {"tri3": [0, 2, 1], "tri6": [0, 2, 1, 5, 4, 3], "tet4": [0, 2, 1, 3],
-           "tet10": [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]}
 
 
 def orient_cells(mesh: Mesh) -> Mesh:
@@ -70,7 +67,7 @@ def orient_cells(mesh: Mesh) -> Mesh:
     """
     cells = np.asarray(mesh.cells).copy()
     neg = p1_signed_volumes(mesh.points, cells) < 0
-    cells[neg] = cells[neg][:, _SWAP12[mesh.cell_type]]
+    cells[neg] = cells[neg][:, list(mesh.element.flip)]  # vertices 1, 2 (and their midpoints) swapped
     return Mesh(mesh.points, cells, mesh.cell_type, mesh.regions, mesh.facets, mesh.units)
 
 

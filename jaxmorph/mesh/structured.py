@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from jaxmorph.elements.reference import CELL_ELEMENTS, ELEMENTS
 from jaxmorph.errors import MeshError
 from jaxmorph.mesh.mesh import Mesh
 from jaxmorph.mesh.topology import (
@@ -27,8 +28,8 @@ from jaxmorph.mesh.topology import (
 
 __all__ = ["StructuredGrid", "to_quadratic"]
 
-_LINEAR = {2: "tri3", 3: "tet4"}
-_QUAD = {"tri3": "tri6", "tet4": "tet10"}
+#: the P1 simplex of each dimension (from the element objects)
+_LINEAR = {ELEMENTS[n].dim: n for n in CELL_ELEMENTS if ELEMENTS[n].order == 1}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -155,7 +156,7 @@ def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | N
     """Add edge midpoints; ``cell_ref`` (E, k, d) are per-cell reference vertex coordinates
     (per cell so that periodic seams average correctly), mapped to space by ``mapping``;
     ``midpoint_rule(ref_a, ref_b)`` (M, d) -> (M, d) replaces the plain average."""
-    if mesh.cell_type not in _QUAD:
+    if mesh.cell_type not in _LINEAR.values():
         raise MeshError(f"to_quadratic needs a tri3 or tet4 mesh, got {mesh.cell_type}")
     kind = simplex_kind(mesh.cell_type)
     cells = np.asarray(mesh.cells, dtype=np.int64)
@@ -186,7 +187,7 @@ def _to_quadratic(mesh: Mesh, mapping: Callable | None, cell_ref: np.ndarray | N
             bad = int(np.nonzero(np.any(eid < 0, axis=1))[0][0])
             raise MeshError(f"facet {bad} {fac[bad].tolist()} of set {name!r} is not made of mesh edges")
         facets[name] = np.hstack([fac, N + eid])
-    return Mesh(np.vstack([points, mid]), new_cells, _QUAD[mesh.cell_type],
+    return Mesh(np.vstack([points, mid]), new_cells, ELEMENTS[mesh.cell_type].quadratic,
                 dict(mesh.regions), facets, mesh.units)
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxmorph.elements.reference import ELEMENTS
+from jaxmorph.elements.reference import FROM_MESHIO as _FROM_MESHIO
 from jaxmorph.errors import MeshError
 
 #: local vertex edges of each simplex, in the order of the quadratic midpoint nodes
@@ -23,17 +25,13 @@ LOCAL_FACETS: dict[str, np.ndarray] = {
     "tet": np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]),
 }
 
-#: meshio name of each jaxmorph cell / facet type, and back
-MESHIO_NAMES: dict[str, str] = {
-    "tri3": "triangle", "tri6": "triangle6", "tet4": "tetra", "tet10": "tetra10",
-    "line2": "line", "line3": "line3",
-}
-FROM_MESHIO: dict[str, str] = {v: k for k, v in MESHIO_NAMES.items()}
+#: meshio name of each jaxmorph cell / facet type, and back (views of the element objects)
+MESHIO_NAMES: dict[str, str] = {n: e.meshio for n, e in ELEMENTS.items()}
+FROM_MESHIO: dict[str, str] = dict(_FROM_MESHIO)
 
 #: quadratic type of each linear type and back
-QUADRATIC_OF = {"tri3": "tri6", "tet4": "tet10", "line2": "line3", "tri6": "tri6", "tet10": "tet10"}
-LINEAR_OF = {"tri6": "tri3", "tet10": "tet4", "line3": "line2", "tri3": "tri3", "tet4": "tet4",
-             "line2": "line2"}
+QUADRATIC_OF = {n: e.quadratic for n, e in ELEMENTS.items()}
+LINEAR_OF = {n: e.linear for n, e in ELEMENTS.items()}
 
 
 def simplex_kind(cell_type: str) -> str:

@@ -144,9 +144,6 @@ class ShellProblem(ElementProblem):
     def _material_field(self, material):
         return _layer_materials(material, self.n_cells, np.tile(np.asarray(self.layer), self.n_plane))
 
-    def with_load(self, load) -> "ShellProblem":
-        return eqx.tree_at(lambda p: p.load, self, jnp.asarray(load, jnp.float64).reshape(-1))
-
     # -- energy -----------------------------------------------------------------------------
     def _geometry(self, Xe, ne, He):
         J0 = reference_jacobians(Xe, ne, He, self.N, self.dN, self.zeta)

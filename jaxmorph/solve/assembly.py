@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve.pattern import SparsePattern
 
 
 def element_dofs(cells: np.ndarray, dim: int) -> np.ndarray:

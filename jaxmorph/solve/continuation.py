@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from jaxmorph.solve.linsolve import held_solve, linear_solve
+from jaxmorph.solve.linear_solve import held_solve, linear_solve
 from jaxmorph.solve.newton import CONVERGED, NewtonOptions, newton
 from jaxmorph.solve.problem import EnergyProblem
 from jaxmorph.solve.progress import emit
@@ -292,7 +292,7 @@ def paths_for(problem: EnergyProblem, start: Start | None = None):
     return (warm, cold), (jnp.asarray(start.u, jnp.float64), zero)
 
 
-def walk(problem: EnergyProblem, start: Start | None, opts: NewtonOptions, policy: Continuation,
+def path_to_equilibrium(problem: EnergyProblem, start: Start | None, opts: NewtonOptions, policy: Continuation,
          token=None) -> Outcome:
     """:func:`continuation` to full growth of ``problem``: the warm path from ``start`` (when it is
     active), then the cold path (:func:`paths_for`); ``token`` as in :func:`continuation`."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from jaxmorph.arrays import device_array
 from jaxmorph.errors import ConvergenceError
-from jaxmorph.solve.continuation import OUTCOME_TEXT, REACHED, Continuation, Start, walk
+from jaxmorph.solve.continuation import OUTCOME_TEXT, REACHED, Continuation, Start, path_to_equilibrium
 from jaxmorph.solve.newton import CONVERGED, STATUS_TEXT, NewtonOptions
 from jaxmorph.solve.progress import progress_sink
 
@@ -25,7 +25,7 @@ __all__ = ["SolveResult", "StepRecord", "policy_from", "solve"]
 
 @eqx.filter_jit
 def _solve_jit(problem, start, opts, policy, token):
-    out = walk(problem, start, opts, policy, token)
+    out = path_to_equilibrium(problem, start, opts, policy, token)
     return out, problem.full_displacement(out.u, jnp.where(out.converged, 1.0, out.s))
 
 

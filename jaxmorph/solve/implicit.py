@@ -2,7 +2,7 @@
 
 At equilibrium ``∂Π/∂u (u*(θ), θ) = 0``, so ``K du* = −(∂²Π/∂u∂θ) dθ`` with ``K = ∂²Π/∂u²``.
 :func:`equilibrium` is an ``eqx.filter_custom_jvp`` whose tangent is that linear solve, written
-with ``jax.lax.custom_linear_solve(symmetric=True)`` (:func:`~jaxmorph.solve.linsolve.symmetric_solve`)
+with ``jax.lax.custom_linear_solve(symmetric=True)`` (:func:`~jaxmorph.solve.linear_solve.symmetric_solve`)
 so that JAX can transpose it: forward mode (``jax.jvp``, ``jax.jacfwd``), reverse mode (one
 adjoint solve per gradient) and Jacobians all work, inside ``jax.jit`` too. The tangent solve
 reuses the factors Newton left on the problem's pattern (iterative refinement), so a gradient
@@ -29,8 +29,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph.solve.continuation import Continuation, Start, walk
-from jaxmorph.solve.linsolve import symmetric_solve
+from jaxmorph.solve.continuation import Continuation, Start, path_to_equilibrium
+from jaxmorph.solve.linear_solve import symmetric_solve
 from jaxmorph.solve.newton import NewtonOptions
 
 
@@ -47,7 +47,7 @@ class EquilibriumStatus(eqx.Module):
 @eqx.filter_custom_jvp
 def _equilibrium(problem, start, *, opts, policy):
     start = None if start is None else jax.lax.stop_gradient(start)
-    out = walk(problem, start, opts, policy)
+    out = path_to_equilibrium(problem, start, opts, policy)
     t = jnp.where(out.warm, 1.0, out.s)
     return out.u, EquilibriumStatus(converged=out.converged, warm=out.warm, iterations=out.iterations,
                                     attempts=out.attempts, t_reached=t)

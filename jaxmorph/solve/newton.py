@@ -2,7 +2,7 @@
 
 One Newton solve at a fixed continuation parameter ``t`` (:func:`newton`) is a
 ``lax.while_loop`` whose body assembles the tangent, solves through the one linear-solve path
-(:func:`jaxmorph.solve.linsolve.linear_solve`) and backtracks on the energy. Continuation in
+(:func:`jaxmorph.solve.linear_solve.linear_solve`) and backtracks on the energy. Continuation in
 ``t`` — the route from the undeformed body or from a nearby equilibrium to the solution — is
 :mod:`jaxmorph.solve.continuation`.
 """
@@ -13,7 +13,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from jaxmorph.solve.linsolve import linear_solve
+from jaxmorph.solve.linear_solve import linear_solve
 from jaxmorph.solve.solvers import Auto, LinearSolver
 
 #: status codes of one Newton solve

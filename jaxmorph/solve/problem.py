@@ -18,14 +18,14 @@ from jaxtyping import Array, Float, Int
 
 from jaxmorph.growth import Growth
 from jaxmorph.materials import Material
-from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve.pattern import SparsePattern
 
 
 class EnergyProblem(eqx.Module):
     """Abstract: ``energy(u_free, t)`` with ``t ∈ [0, 1]`` the continuation parameter.
 
     Subclasses must provide the fields/properties used below and a static ``pattern``
-    (:class:`jaxmorph.solve.linear.SparsePattern`) over the free DOFs.
+    (:class:`jaxmorph.solve.pattern.SparsePattern`) over the free DOFs.
     """
 
     @property

@@ -3,12 +3,12 @@
 A solver object names a method and its options; it is static (hashable), so one compiled
 program serves every call with the same choice. Its state — the symbolic analysis and the
 factors of a matrix — belongs to the sparsity pattern it is applied to
-(:meth:`jaxmorph.solve.linear.SparsePattern.solver`): it lives as long as the problems and
-compiled code that hold that pattern and is freed with it (:func:`jaxmorph.solve.linsolve.release`).
+(:meth:`jaxmorph.solve.pattern.SparsePattern.solver`): it lives as long as the problems and
+compiled code that hold that pattern and is freed with it (:func:`jaxmorph.solve.linear_solve.release`).
 
 * :class:`Auto` — the fastest correct host solver installed here for the pattern (a direct
   factorisation; multigrid for displacement patterns above
-  :data:`~jaxmorph.solve.linear.AMG_MIN_DOFS`), or the process default set by
+  :data:`~jaxmorph.solve.pattern.AMG_MIN_DOFS`), or the process default set by
   :func:`jaxmorph.configure` (the CLI's ``JAXMORPH_LINEAR_SOLVER``);
 * :class:`Pardiso`, :class:`MUMPS`, :class:`CHOLMOD`, :class:`KLU`, :class:`SuperLU` — host direct
   factorisations; :class:`AMG` — smoothed-aggregation multigrid with CG (host);
@@ -115,7 +115,7 @@ def as_solver(solver) -> LinearSolver:
 
 
 class _Custom(LinearSolver):
-    """A backend registered by name (:func:`jaxmorph.solve.linear.register_backend`)."""
+    """A backend registered by name (:func:`jaxmorph.solve.pattern.register_backend`)."""
 
     backend: str = eqx.field(static=True)
 

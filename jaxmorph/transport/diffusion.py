@@ -31,7 +31,7 @@ from jaxmorph.constraints import Dirichlet, prescribe
 from jaxmorph.elements import element_geometry
 from jaxmorph.errors import MeshError, ParameterError
 from jaxmorph.mesh import Mesh
-from jaxmorph.solve.linear import SparsePattern
+from jaxmorph.solve.pattern import SparsePattern
 from jaxmorph.transport.assembly import (
     Value,
     assemble_stiffness,
@@ -45,7 +45,7 @@ __all__ = ["spd_solver", "DiffusionSolution", "solve_diffusion"]
 
 def spd_solver(K: sp.spmatrix) -> Callable[[np.ndarray], np.ndarray]:
     """Factorise a symmetric positive definite sparse matrix once with the engine's default host
-    solver (MKL Pardiso where installed, else SuperLU; see :mod:`jaxmorph.solve.linear`) and
+    solver (MKL Pardiso where installed, else SuperLU; see :mod:`jaxmorph.solve.pattern`) and
     return ``b -> K⁻¹ b``. Pardiso's Cholesky is 10-40x faster than SuperLU on 3D P2 stiffnesses."""
     K = sp.csr_matrix(K)
     K.sum_duplicates()

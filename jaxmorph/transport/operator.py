@@ -3,7 +3,7 @@ diffusivity, the Neumann fluxes and the Dirichlet values), for inverse problems 
 
 The same equation and element matrices as :func:`jaxmorph.transport.diffusion.solve_diffusion`
 (:mod:`jaxmorph.transport.assembly`); the linear solve is the engine's one path,
-:func:`jaxmorph.solve.linsolve.symmetric_solve`.
+:func:`jaxmorph.solve.linear_solve.symmetric_solve`.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from jaxmorph.constraints import Dirichlet
 from jaxmorph.errors import ParameterError
 from jaxmorph.mesh import Mesh
 from jaxmorph.solve.assembly import reduced_pattern
-from jaxmorph.solve.linear import SparsePattern
-from jaxmorph.solve.linsolve import symmetric_solve
+from jaxmorph.solve.pattern import SparsePattern
+from jaxmorph.solve.linear_solve import symmetric_solve
 from jaxmorph.transport.assembly import element_stiffness, neumann_load
 
 __all__ = ["DiffusionOperator", "diffusion_operator"]
@@ -33,7 +33,7 @@ class DiffusionOperator(eqx.Module):
     Neumann fluxes ``k`` (one per Neumann set, in ``neumann_sets`` order) and Dirichlet values
     ``g`` (one per Dirichlet node, ``dirichlet_nodes`` order). It is differentiable in all three
     (forward and reverse mode): the linear solve is a ``jax.lax.custom_linear_solve`` whose
-    forward/transpose solve is the engine's host solver (:mod:`jaxmorph.solve.linsolve`; the
+    forward/transpose solve is the engine's host solver (:mod:`jaxmorph.solve.linear_solve`; the
     matrix is symmetric, so the same factorisation serves the adjoint).
     """
 
@@ -51,13 +51,6 @@ class DiffusionOperator(eqx.Module):
         """CSR values of the free-free block of ``K(D)`` on :attr:`pattern`."""
         Ke = jnp.asarray(D)[:, None, None] * self.Ke
         return jnp.zeros(self.pattern.nnz + 1, Ke.dtype).at[self.scatter.ravel()].add(Ke.ravel())[:-1]
-
-    def stiffness_entries(self, D):
-        """(rows, cols, values) of the global matrix for per-cell ``D`` (COO, duplicates summed)."""
-        k = self.cells.shape[1]
-        rows = jnp.repeat(self.cells, k, axis=1).ravel()
-        cols = jnp.tile(self.cells, (1, k)).ravel()
-        return rows, cols, (jnp.asarray(D)[:, None, None] * self.Ke).ravel()
 
     def matvec(self, D, c):
         """``K(D) c`` for a full nodal vector c (N,)."""

@@ -7,14 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxmorph.elements.reference import CELL_ELEMENTS, ELEMENTS
 from jaxmorph.errors import MeshError
 
-FACET_DIM = {"line2": 1, "line3": 1, "tri3": 2, "tri6": 2}
-NODES = {"line2": 2, "line3": 3, "tri3": 3, "tri6": 6, "tet4": 4, "tet10": 10}
-XDMF_TYPE = {"tri3": "Triangle", "tri6": "Triangle_6", "tet4": "Tetrahedron",
-             "tet10": "Tetrahedron_10", "line2": "Polyline", "line3": "Edge_3"}
+# views of the element objects (jaxmorph.elements.reference), the one table of cell-type facts
+FACET_DIM = {n: e.dim for n, e in ELEMENTS.items() if e.dim <= 2}
+NODES = {n: e.n_nodes for n, e in ELEMENTS.items()}
+XDMF_TYPE = {n: e.xdmf for n, e in ELEMENTS.items()}
 #: preference when a file holds several cell dimensions: the mesh is the highest one
-MAIN_ORDER = ["tet10", "tet4", "tri6", "tri3"]
+MAIN_ORDER = list(CELL_ELEMENTS)
 KIND = {"vtu": "VTU", "vtk": "VTK", "xdmf": "XDMF", "gmsh": "gmsh .msh"}
 XI = "http://www.w3.org/2001/XInclude"
 MESH_GEOMETRY = "xpointer(/Xdmf/Domain/Grid[@Name='mesh']/Geometry)"

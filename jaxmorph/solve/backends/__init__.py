@@ -1,5 +1,5 @@
 """The host direct solvers, one module per family; each family registers only if its package
-imports here (:mod:`jaxmorph.solve.linear` holds the registry and the default choice).
+imports here (:mod:`jaxmorph.solve.pattern` holds the registry and the default choice).
 
 =============  ==========================================  ===================================
 name           package (pip)                                method
@@ -25,7 +25,7 @@ name           package (pip)                                method
                                                             multigrid (rigid-body modes)
                                                             preconditioning CG, GMRES fallback;
                                                             the automatic choice above
-                                                            :data:`~jaxmorph.solve.linear.AMG_MIN_DOFS`
+                                                            :data:`~jaxmorph.solve.pattern.AMG_MIN_DOFS`
 =============  ==========================================  ===================================
 
 Every backend checks each solution (:class:`~jaxmorph.solve.backends.base.HostBackend`).
@@ -33,7 +33,7 @@ Errors are raised from ``_factorize`` / ``_solve``; :meth:`HostBackend.solve` tu
 all-NaN answer (its convention for Newton).
 
 See ``benchmarks/bench_linear.py`` for the measurements behind
-:func:`jaxmorph.solve.linear.default_backend_name`.
+:func:`jaxmorph.solve.pattern.default_backend_name`.
 """
 
 from jaxmorph.solve.backends import amg, cholmod, klu, mumps, pardiso, superlu
@@ -41,7 +41,7 @@ from jaxmorph.solve.backends.base import HostBackend, LinearSolverError, Singula
 
 _FAMILIES = (pardiso, mumps, cholmod, klu, superlu, amg)
 
-#: the backend classes installed here, by name (what :data:`jaxmorph.solve.linear.BACKENDS` starts with)
+#: the backend classes installed here, by name (what :data:`jaxmorph.solve.pattern.BACKENDS` starts with)
 INSTALLED: dict[str, type[HostBackend]] = {cls.name: cls for f in _FAMILIES for cls in f.BACKENDS}
 #: variants that lost the benchmark, not registered: ``bench_linear.py --extra`` runs them
 EXTRA_BACKENDS: dict[str, type[HostBackend]] = {cls.name: cls for f in _FAMILIES for cls in f.EXTRAS}

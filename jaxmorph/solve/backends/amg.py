@@ -8,7 +8,7 @@ Why these choices:
   or hypre would need petsc4py, which does not install from the package registries here.
 * **Near-null space = rigid-body modes** of the free DOFs (3 translations + 3 rotations in 3D,
   2 + 1 in 2D), built from the coordinates the problem attaches to its pattern
-  (:attr:`~jaxmorph.solve.linear.SparsePattern.dof_coordinates`); constrained DOFs are not in
+  (:attr:`~jaxmorph.solve.pattern.SparsePattern.dof_coordinates`); constrained DOFs are not in
   the matrix, so their rows are simply absent. Without coordinates (transport, the shell's
   directors) the candidate is the constant vector, pyamg's default.
 * **Energy-minimising prolongation smoothing** (``smooth="energy"``): on the growth cube it took

@@ -45,7 +45,7 @@ class SingularMatrixError(JaxmorphError, ValueError):
 
 
 class HostBackend(abc.ABC):
-    """A checked direct solver for symmetric matrices on one :class:`~jaxmorph.solve.linear.SparsePattern`.
+    """A checked direct solver for symmetric matrices on one :class:`~jaxmorph.solve.pattern.SparsePattern`.
 
     ``solve(data, b)``: ``data`` the (nnz,) CSR values on the pattern, ``b`` (n,) or (n, m);
     refactorises only when the values change. Errors of a factorisation become an all-NaN

@@ -3,7 +3,7 @@
 Every linear solve of the engine — Newton directions, the continuation predictor, implicit
 tangents and adjoints, transport — goes through :func:`linear_solve` (or its transposable form
 :func:`symmetric_solve`). The host backend that holds a pattern's analysis and factors is owned
-by that :class:`~jaxmorph.solve.linear.SparsePattern` (``pattern.solver(name)``): it lives as
+by that :class:`~jaxmorph.solve.pattern.SparsePattern` (``pattern.solver(name)``): it lives as
 long as the problem (and the compiled code) that holds the pattern, and ``release(problem)``
 frees its memory at once. There is no module-level cache of factorisations.
 
@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from jaxmorph.solve.krylov import cg_solve, csr_matvec
+from jaxmorph.solve.conjugate_gradients import cg_solve, csr_matvec
 import jaxmorph.solve.hostcall as hostcall
-from jaxmorph.solve.linear import SparsePattern, pattern_by_digest
+from jaxmorph.solve.pattern import SparsePattern, pattern_by_digest
 from jaxmorph.solve.solvers import solver_name
 
 __all__ = ["linear_solve", "symmetric_solve", "release"]
@@ -56,7 +56,7 @@ def check_solver_name(name, pattern: SparsePattern | None = None) -> str:
     """The backend name of ``name`` (a solver object or name); an unknown backend is refused when
     the solve is traced, not as an error buried in a failed host callback."""
     from jaxmorph.errors import ParameterError
-    from jaxmorph.solve.linear import BACKENDS, default_backend_name
+    from jaxmorph.solve.pattern import BACKENDS, default_backend_name
 
     name = solver_name(name)
     resolved = default_backend_name(pattern) if name == "auto" else name

@@ -9,8 +9,8 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from jaxmorph.errors import ParameterError
-from jaxmorph.solve.linear import BACKENDS
-from jaxmorph.solve.linsolve import linear_solve
+from jaxmorph.solve.pattern import BACKENDS
+from jaxmorph.solve.linear_solve import linear_solve
 from jaxmorph.solve.problem import EnergyProblem
 
 __all__ = ["linear_response"]

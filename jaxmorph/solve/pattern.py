@@ -8,8 +8,8 @@
   the default choice (:func:`default_backend_name`: direct, multigrid above a size) and
   :func:`make_backend`.
 
-Compiled code reaches them through :func:`jaxmorph.solve.linsolve.linear_solve` (an XLA custom
-call, :mod:`jaxmorph.solve.hostcall`); the JAX-native Krylov solver is :mod:`jaxmorph.solve.krylov`.
+Compiled code reaches them through :func:`jaxmorph.solve.linear_solve.linear_solve` (an XLA custom
+call, :mod:`jaxmorph.solve.hostcall`); the JAX-native Krylov solver is :mod:`jaxmorph.solve.conjugate_gradients`.
 """
 
 from __future__ import annotations
@@ -136,13 +136,6 @@ class SparsePattern:
     def csr(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((np.asarray(data, dtype=np.float64), self.indices, self.indptr),
                              shape=(self.n, self.n))
-
-    def upper_csr(self, data: np.ndarray) -> sp.csr_matrix:
-        """The upper triangle as CSR (what symmetric factorisations such as Pardiso take)."""
-        up = self.upper
-        counts = np.bincount(self.rows[up], minlength=self.n)
-        indptr = np.concatenate([[0], np.cumsum(counts)])
-        return sp.csr_matrix((np.asarray(data)[up], self.indices[up], indptr), shape=(self.n, self.n))
 
 
 def pattern_by_digest(digest: str) -> SparsePattern:
