@@ -27,7 +27,7 @@ from jaxmorph.materials import Material, per_cell
 from jaxmorph.materials.plane import plane_stress_energy, plane_stress_log_stretch
 from jaxmorph.mesh import Mesh, check_mesh
 from jaxmorph.solve.assembly import reduced_pattern
-from jaxmorph.solve.problem import ElementProblem
+from jaxmorph.element_problem import ElementProblem
 
 
 def _lift(Hd: Float[Array, "Q d d"]) -> Float[Array, "Q 3 3"]:
@@ -88,7 +88,7 @@ class SolidProblem(ElementProblem):
     Build with :func:`solid_problem`. Replace parameters with ``eqx.tree_at`` or
     :meth:`with_growth` / :meth:`with_material`; the pattern and compiled solver are reused.
     The nodal unknowns are the displacements (N, dim); the shared DOF handling, assembly and
-    ``with_*`` methods are :class:`~jaxmorph.solve.problem.ElementProblem`'s.
+    ``with_*`` methods are :class:`~jaxmorph.element_problem.ElementProblem`'s.
     """
 
     points: Float[Array, "N d"]

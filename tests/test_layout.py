@@ -21,7 +21,7 @@ RANKS = [
     ["mesh"],
     ["materials", "growth", "constraints"],
     ["solve", "settings"],
-    ["solid", "shell", "transport", "fields"],
+    ["solid", "shell", "transport", "fields", "element_problem"],
     ["metrics", "plot", "study", "model"],
     ["scenarios"],
     ["models"],

@@ -40,7 +40,7 @@ from jaxmorph.shell.element import (
 from jaxmorph.shell.growth import frame_array, stretch_array
 from jaxmorph.shell.mesh import ShellMesh
 from jaxmorph.solve.assembly import reduced_pattern
-from jaxmorph.solve.problem import ElementProblem
+from jaxmorph.element_problem import ElementProblem
 
 __all__ = ["ShellProblem", "shell_problem", "default_order", "ORDER_RULE"]
 
@@ -76,7 +76,7 @@ class ShellProblem(ElementProblem):
     Build with :func:`shell_problem`. Arrays are pytree leaves (differentiable): the reference
     geometry (points, normals, thickness), material parameters (E, P), growth (E, P, ·) with
     P = Q·T points per cell, ``q * T + g`` ordering, and the load vector. The shared DOF
-    handling, assembly and ``with_*`` methods are :class:`~jaxmorph.solve.problem.ElementProblem`'s.
+    handling, assembly and ``with_*`` methods are :class:`~jaxmorph.element_problem.ElementProblem`'s.
     """
 
     # the reference midsurface: nodal points, unit normals, thickness
@@ -183,7 +183,7 @@ class ShellProblem(ElementProblem):
 
     def _point_tangents(self, args):
         """F is linear in the unknowns (F = Σ_A U_A ⊗ b_A, b = D · J0⁻¹, A = (node, power)), so
-        the cell Hessian is :func:`~jaxmorph.solve.problem.element_tangent` of a 9×9 autodiff
+        the cell Hessian is :func:`~jaxmorph.element_problem.element_tangent` of a 9×9 autodiff
         Hessian per point with weights w_p det J0. A follower pressure's volume (1/3) det M with
         M = Σ_A U_A ⊗ S_A is of the same form: its in-plane points are appended (b = S,
         C = ∂²det/∂M², weights −p w_q / 3)."""
