@@ -250,7 +250,8 @@ def cmd_sensitivity(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from jaxmorph.inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep
+    from jaxmorph.inverse.sweep import ModelSpec, parse_grid, read_results, run_sweep, store_path, sweep_identity
+    from jaxmorph.io.store import RunStore
     from jaxmorph.errors import ParameterError
     from jaxmorph.model import check_known
 
@@ -264,7 +265,7 @@ def cmd_sweep(args) -> int:
     out = _check_out(args)
     if (out / "sweep.jsonl").is_dir():
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} is a folder, not a sweep file")
-    if (out / "sweep.jsonl").exists() and not args.resume:
+    if ((out / "sweep.jsonl").exists() or store_path(out / "sweep.jsonl").exists()) and not args.resume:
         raise ParameterError(f"--out {out}: {out / 'sweep.jsonl'} exists; pass --resume to continue that sweep, "
                              f"or choose another --out")
     from jaxmorph.solve import pattern as linear
@@ -278,6 +279,9 @@ def cmd_sweep(args) -> int:
     for j, n in enumerate(names):
         for v in np.unique(pts[:, j]):
             model.complete({n: v})  # each value in its parameter's domain
+    # the store is opened (and locked) before the run starts: another run's store, a second
+    # writer or a corrupt file is a refused command line (exit 2), not a failed run
+    store = RunStore(store_path(out / "sweep.jsonl"), sweep_identity(spec, names, pts), resume=args.resume)
     start_run(args)
     _BUILT[spec] = model
     where = f"Dask scheduler {args.scheduler}" if args.scheduler else (
@@ -285,12 +289,15 @@ def cmd_sweep(args) -> int:
     print(f"[sweep] {len(pts)} points over {names} on model {args.model}, path-followed, on {where}")
     try:
         recs = run_sweep(spec, names, pts, out / "sweep.jsonl", resume=args.resume, workers=workers,
-                         threads=args.threads, scheduler=args.scheduler, chunk_size=args.chunk)
+                         threads=args.threads, scheduler=args.scheduler, chunk_size=args.chunk, store=store)
+        store.export_csv(out / "sweep.csv", names)
     finally:
+        store.close()
         _BUILT.pop(spec, None)  # the model lives as long as this command
     allr = read_results(out / "sweep.jsonl")
     n_fail = sum(not r["ok"] for r in allr)
-    print(f"[sweep] this run: {len(recs)} points; file: {len(allr)} points, {n_fail} failed -> {out / 'sweep.jsonl'}")
+    print(f"[sweep] this run: {len(recs)} points; store: {len(allr)} points, {n_fail} failed -> "
+          f"{out / 'sweep.jsonl'}, {out / 'sweep.csv'} (store {store_path(out / 'sweep.jsonl').name})")
     return 0
 
 

@@ -235,8 +235,9 @@ def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progre
         if not accepted:
             # no damped step lowers the loss: stationary if even the undamped Gauss-Newton step
             # predicts a negligible decrease (the misfit floor of a target the model cannot meet)
+            # — or at the noise floor (within 100x of tol: the forward solve's own accuracy)
             pred = 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=None)[0])
-            reason = "stationary" if pred <= 1e-10 * loss else "no decrease"
+            reason = "stationary" if pred <= 1e-10 * loss else "tol" if loss <= 100 * tol else "no decrease"
             break
         if np.linalg.norm(step) < xtol:
             reason = "xtol"
@@ -298,7 +299,7 @@ def _optax(w: WarmResidual, z0, method, max_steps, tol, history, lr, gtol=1e-10,
                     break
                 a *= 0.5
             else:
-                reason = "line search failed"
+                reason = "tol" if v <= 100 * tol else "line search failed"  # at the noise floor
                 break
         z, u, v = zn, un, vn
         w.accept(z, u)
@@ -319,7 +320,7 @@ CONVERGED_STOPS = {"tol", "ftol", "xtol", "gtol", "stationary"}
 
 #: the relative accuracy of a converged forward solve's measures (Newton stops at a relative
 #: residual of 1e-10): a misfit below it is noise, and a fit that reaches it is exact
-MEASURE_ACCURACY = 1e-8
+MEASURE_ACCURACY = 1e-9
 
 
 def noise_floor(targets) -> float:
@@ -329,17 +330,29 @@ def noise_floor(targets) -> float:
 
 def _as_residual(model, target):
     """(residual function, noise floor) of a target: metric Targets, a point cloud (M, d) or a
-    function ``(theta, u) -> residuals``."""
+    function ``(theta, u) -> residuals``. The function is kept with the model's set-up, so that a
+    second fit to the same target reuses its compiled residual, Jacobian and gradient programs."""
+    import hashlib
+
     from jaxmorph.inverse.targets import Target
 
     if callable(target):
         return target, 0.0
+    memo = model.setup.memo.setdefault("residuals", {})
+    # models that share a set-up may differ in their defaults (Model.replace): part of the key
+    defaults = tuple((k, np.asarray(v).tobytes()) for k, v in model.values.items())
     if isinstance(target, (list, tuple)) and target and all(isinstance(t, Target) for t in target):
-        return metric_residual(model, target), noise_floor(target)
-    pts = np.asarray(target, dtype=float)
+        key = ("metrics", tuple(target), defaults)
+        if key not in memo:
+            memo[key] = metric_residual(model, list(target))
+        return memo[key], noise_floor(target)
+    pts = np.ascontiguousarray(np.asarray(target, dtype=float))
     if pts.ndim == 2 and pts.shape[0] > 0:
         scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
-        return shape_residual(model, pts), 0.5 * (MEASURE_ACCURACY * scale) ** 2
+        key = ("shape", pts.shape, hashlib.sha1(pts.tobytes()).hexdigest(), defaults)
+        if key not in memo:
+            memo[key] = shape_residual(model, pts)
+        return memo[key], 0.5 * (MEASURE_ACCURACY * scale) ** 2
     raise ParameterError("target must be a list of metric Targets, a point cloud (M, dim) or a residual function")
 
 

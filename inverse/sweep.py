@@ -13,28 +13,38 @@
   existing cluster (``scheduler=ADDRESS``; e.g. SLURM/PBS through dask-jobqueue). Each worker
   builds the model once from its :class:`ModelSpec` and keeps it, with its compiled solver (loaded
   from the persistent compilation cache when another process compiled it), for its lifetime.
-* The client is the one writer: each finished chunk's or task's points are appended as JSON
-  lines, flushed and fsynced. A killed client leaves at most one truncated last line;
-  ``resume=True`` drops it and skips every finished point. A killed worker loses nothing: the
-  scheduler reruns its tasks, whose records the client writes once, when each completes.
+* The client is the one writer, into the run store (:class:`~jaxmorph.io.store.RunStore`,
+  SQLite beside ``sweep.jsonl``): each finished chunk's or task's points in one transaction, keyed
+  by their exact float64 values, so a run killed at any moment keeps every finished task and none
+  twice; ``resume=True`` skips the stored points and refuses a store of another run (model,
+  names, grid). ``sweep.jsonl`` is rewritten from the store after each task, complete at every
+  moment. A killed worker loses nothing: the scheduler reruns its tasks, whose records the client
+  writes once, when each completes. Local clusters are :mod:`jaxmorph.inverse.cluster`.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
-import os
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-from distributed.diagnostics.plugin import WorkerPlugin
 
 from jaxmorph.errors import ParameterError
-from jaxmorph.io.records import atomic_write_text
+from jaxmorph.io.confined import input_file
+from jaxmorph.io.parse import parse_number
+from jaxmorph.io.store import RunStore, readable_key, value_key
 from jaxmorph.study import ProgressBar
+
+
+#: the largest grid one sweep takes (points in all), and points on one axis: beyond them a
+#: sweep would run for months or exhaust memory before its first point
+MAX_GRID_POINTS = 1_000_000
+MAX_AXIS_POINTS = 100_000
 
 
 def parse_grid(spec: str) -> tuple[list[str], np.ndarray]:
@@ -52,18 +62,15 @@ def grid_axes(spec: str) -> tuple[list[str], list[np.ndarray]]:
             raise ParameterError(f"grid axis {part!r} must look like NAME=START:STOP:N or NAME=VALUE")
         name, rng = (s.strip() for s in part.split("=", 1))
         bits = rng.split(":")
-        try:
-            if len(bits) == 1:
-                vals = np.array([float(bits[0])])
-            elif len(bits) == 3:
-                n = int(bits[2])
-                if n < 1:
-                    raise ValueError
-                vals = np.linspace(float(bits[0]), float(bits[1]), n)
-            else:
-                raise ValueError
-        except ValueError:
-            raise ParameterError(f"grid axis {part!r}: expected START:STOP:N with N an integer ≥ 1") from None
+        if len(bits) not in (1, 3) or not name:
+            raise ParameterError(f"grid axis {part!r}: expected NAME=START:STOP:N with N an integer ≥ 1, or NAME=VALUE")
+        if len(bits) == 1:
+            vals = np.array([parse_number(bits[0], what=f"grid axis {name}")])
+        else:
+            if not re.fullmatch(r"\s*\d{1,7}\s*", bits[2]) or not 1 <= int(bits[2]) <= MAX_AXIS_POINTS:
+                raise ParameterError(f"grid axis {part!r}: expected START:STOP:N with N an integer in 1..{MAX_AXIS_POINTS}")
+            a, b = (parse_number(x, what=f"grid axis {name}") for x in bits[:2])
+            vals = np.linspace(a, b, int(bits[2]))
         if name in names:
             raise ParameterError(f"grid axis {name!r} given twice")
         if not np.all(np.isfinite(vals)):
@@ -72,6 +79,9 @@ def grid_axes(spec: str) -> tuple[list[str], list[np.ndarray]]:
         axes.append(vals)
     if not names:
         raise ParameterError("empty grid")
+    total = int(np.prod([a.size for a in axes], dtype=np.float64))
+    if total > MAX_GRID_POINTS:
+        raise ParameterError(f"grid of {total} points: at most {MAX_GRID_POINTS} points in one sweep (split it)")
     return names, axes
 
 
@@ -84,10 +94,6 @@ def path_order(shape: Sequence[int]) -> np.ndarray:
     inner = path_order(shape[1:])
     m = int(np.prod(shape[1:]))
     return np.concatenate([i * m + (inner if i % 2 == 0 else inner[::-1]) for i in range(shape[0])])
-
-
-def point_key(names: Sequence[str], values) -> str:
-    return ";".join(f"{n}={float(v):.12g}" for n, v in zip(names, values))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,30 +223,62 @@ def run_link(spec: "ModelSpec", points: np.ndarray, prev_result=None,
 # results file
 # ---------------------------------------------------------------------------------------------
 def read_results(path) -> list[dict]:
-    """All complete records of a sweep file (a truncated or foreign line is ignored)."""
+    """All complete records of a sweep's JSONL export (a truncated or foreign line is ignored)."""
     path = Path(path)
     if not path.exists():
         return []
+    input_file(path, "sweep file")  # a pipe or device in its place is not read
     out = []
     with open(path, "rb") as f:
         for raw in f:
             try:
                 rec = json.loads(raw.decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError):
+            except (UnicodeDecodeError, ValueError, RecursionError):
                 continue
             if isinstance(rec, dict) and isinstance(rec.get("key"), str):
                 out.append(rec)
     return out
 
 
-def _repair(path: Path) -> None:
-    """Rewrite ``path`` keeping only complete records (atomically)."""
-    if not path.exists():
-        return
-    good = read_results(path)
-    text = "".join(json.dumps(r) + "\n" for r in good)
-    if path.read_bytes() != text.encode("utf-8"):
-        atomic_write_text(path, text)
+def store_path(out) -> Path:
+    """The run store of the sweep whose JSONL export is ``out``."""
+    return Path(out).with_suffix(".sqlite")
+
+
+def sweep_identity(model, names: Sequence[str], points: np.ndarray) -> dict:
+    """What makes a sweep the same run: the model (constructor, options and set values), the
+    parameter names, the grid (its exact values) and the code version."""
+    import hashlib
+
+    from jaxmorph import __version__
+
+    if isinstance(model, ModelSpec):
+        m = dict(name=model.name, options=[list(o) for o in model.options], values=[list(v) for v in model.values])
+    else:
+        m = dict(name=f"{type(model).__module__}.{getattr(model, '__qualname__', type(model).__qualname__)}")
+    pts = np.ascontiguousarray(np.asarray(points, dtype="<f8"))
+    return dict(model=m, names=list(names), grid=dict(points=int(pts.shape[0]),
+                                                       sha1=hashlib.sha1(pts.tobytes()).hexdigest()),
+                version=__version__)
+
+
+def _adopt_jsonl(store: RunStore, out: Path, names: Sequence[str], points: np.ndarray) -> None:
+    """An export of an earlier run without a store (an older jaxmorph): its complete records of
+    this grid's points go into the new store, so that a resume keeps them."""
+    wanted = {value_key(p) for p in points}
+    items = []
+    for r in read_results(out):
+        p = r.get("params")
+        if not isinstance(p, dict) or sorted(p) != sorted(names):
+            continue
+        try:
+            v = [float(p[n]) for n in names]
+        except (TypeError, ValueError):
+            continue
+        if value_key(v) in wanted and np.all(np.isfinite(list(r.get("metrics", {}).values()) or [0.0])):
+            items.append((v, dict(r, key=readable_key(names, v))))
+    if items:
+        store.put_many(items)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,117 +299,37 @@ def _links(idx: list, per_link: int = 8) -> list[list]:
     return [idx[i:i + size] for i in range(0, len(idx), size)]
 
 
-def worker_env(threads: int) -> dict:
-    """Environment for a worker process with ``threads`` threads: MKL, OpenMP and XLA's CPU
-    client limited to it, so that N workers × threads do not oversubscribe the cores."""
-    t = str(int(threads))
-    env = {"OMP_NUM_THREADS": t, "MKL_NUM_THREADS": t, "OPENBLAS_NUM_THREADS": t, "JAX_PLATFORMS": "cpu",
-           "JAXMORPH_CACHE_DIR": str(Path(os.environ.get("JAXMORPH_CACHE_DIR",
-                                                           Path.home() / ".cache" / "jaxmorph" / "xla")))}
-    if threads == 1:
-        env["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-    return env
-
-
-class PinCores(WorkerPlugin):
-    """Dask worker plugin: worker k of a local cluster runs on cores [k·t, (k+1)·t) (mod the
-    cores this process may use). XLA's CPU client sizes its thread pool from the process's CPU
-    affinity, MKL and OpenMP from the environment; without pinning, N one-thread workers still
-    start N XLA thread pools of every core each and oversubscribe them."""
-
-    name = "jaxmorph-pin-cores"
-
-    def __init__(self, threads: int, cores: Sequence[int]):
-        self.threads, self.cores = int(threads), list(cores)
-
-    def setup(self, worker):
-        try:
-            k = int(worker.name)
-        except (TypeError, ValueError):  # not a LocalCluster worker: leave it alone
-            return
-        n = len(self.cores)
-        os.sched_setaffinity(0, {self.cores[(k * self.threads + i) % n] for i in range(self.threads)})
-
-
-#: what a worker needs before it builds a model; imported once, in the forkserver
-WORKER_PRELOAD = ("numpy", "scipy.sparse", "distributed", "jax", "jax.numpy", "equinox", "jaxmorph",
-                  "jaxmorph.models", "jaxmorph.inverse.sweep")
-
-
-def _start_forkserver(env: dict) -> bool:
-    """Start multiprocessing's forkserver with :data:`WORKER_PRELOAD` imported and ``env`` set,
-    so that each worker process is a fork of an interpreter that has jax, jaxmorph and distributed
-    imported already (~2.6 s of a worker's ~6.5 s start-up) instead of a fresh ``spawn``. Safe to
-    fork: importing these starts no thread (JAX's CPU client, MKL and XLA's pools start on first
-    use, in the worker, after the Nanny applied ``env``). The forkserver lives as long as this
-    process; a later cluster with other ``env`` reuses it (only numpy's BLAS pool keeps the size
-    of the first). False where there is no forkserver."""
-    import multiprocessing
-    from multiprocessing import forkserver
-
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return False
-    from distributed.utils import get_mp_context
-    import dask
-
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
-        ctx = get_mp_context()  # distributed's own preload, set once; ours replaces it below
-    ctx.set_forkserver_preload(list(WORKER_PRELOAD))
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # the forkserver's environment: BLAS pools sized at its numpy import
-    try:
-        forkserver.ensure_running()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    return True
-
-
-def local_cluster(workers: int, threads: int = 1):
-    """An in-process Dask ``LocalCluster`` of ``workers`` processes × ``threads`` threads; returns
-    (cluster, plugin to register: pins each worker to its own cores when they suffice). Workers
-    are forked from a forkserver that has imported jaxmorph (:func:`_start_forkserver`)."""
-    import dask
-    from distributed import LocalCluster
-
-    env = worker_env(threads)
-    method = "forkserver" if _start_forkserver(env) else dask.config.get("distributed.worker.multiprocessing-method")
-    # the Nanny reads the method when it starts a worker; one restarted after a kill (later,
-    # outside this block) is spawned the default way: slower to start, otherwise the same
-    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, env=env,
-                               dashboard_address=None, silence_logs=40)
-    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    pin = PinCores(threads, cores) if cores and workers * threads <= len(cores) else None
-    return cluster, pin
-
-
 def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool = False, progress: bool = True,
               workers: int = 0, threads: int = 1, scheduler: str | None = None, client=None,
-              chunk_size: int | None = None, on_chunk: Callable | None = None) -> list[dict]:
-    """Evaluate ``model`` at every row of ``points`` along a path; append one JSON line per point.
+              chunk_size: int | None = None, on_chunk: Callable | None = None, store: RunStore | None = None) -> list[dict]:
+    """Evaluate ``model`` at every row of ``points`` along a path, into the run store.
 
     ``model``: a :class:`ModelSpec` (required for Dask workers), a Model or a plain point
-    function (in-process only); ``names``: its parameters, one per column of ``points``. ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a
-    local Dask cluster; ``scheduler`` (an address) or ``client`` uses an existing one.
+    function (in-process only); ``names``: its parameters, one per column of ``points``.
+    ``workers = 0`` runs in this process; ``workers ≥ 1`` starts a local Dask cluster; ``scheduler``
+    (an address) or ``client`` uses an existing one. Records go to the run store
+    ``out.with_suffix(".sqlite")`` (:class:`~jaxmorph.io.store.RunStore`: exact keys, one
+    transaction per task, a resume of another run refused), opened here unless ``store`` is given;
+    ``out`` (``sweep.jsonl``) is rewritten from it after each task, a complete file at any moment.
     ``on_chunk(records)`` is called after each write (a chunk in process, a task on Dask).
-    Returns this run's records.
+    Returns this run's records, in grid order.
     """
     out = Path(out)
-    if out.exists() and not resume:
-        raise FileExistsError(f"{out} exists: pass resume=True (--resume) to continue it, or another output")
     if workers < 0 or threads < 1:
         raise ParameterError(f"workers must be ≥ 0 and threads ≥ 1, got {workers} and {threads}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _repair(out)
     points = np.asarray(points, np.float64)
-    keys = [point_key(names, p) for p in points]
-    done = {r["key"] for r in read_results(out)} if resume else set()
+    if store is None:
+        if (out.exists() or store_path(out).exists()) and not resume:
+            raise FileExistsError(f"{out} exists: pass resume=True (--resume) to continue it, or another output")
+        with RunStore(store_path(out), sweep_identity(model, names, points), resume) as st:
+            return run_sweep(model, names, points, out, resume, progress, workers, threads, scheduler, client,
+                             chunk_size, on_chunk, st)
+    if resume and out.exists() and not store.records():
+        _adopt_jsonl(store, out, names, points)
+    keys = [readable_key(names, p) for p in points]
+    done = store.done()
     order = _path(points)
-    todo = [i for i in order if keys[i] not in done]
+    todo = [i for i in order if value_key(points[i]) not in done]
     distributed = scheduler is not None or client is not None or workers >= 1
     if distributed and not isinstance(model, ModelSpec):
         raise ParameterError("a Dask sweep needs a ModelSpec (workers build the model themselves)")
@@ -383,54 +341,52 @@ def run_sweep(model, names: Sequence[str], points: np.ndarray, out, resume: bool
     records: list[dict] = []
     bar = ProgressBar("sweep", len(todo), progress)
 
-    def write(idx, recs, f):
-        for i, r in zip(idx, recs):
-            rec = dict(key=keys[i], params=dict(zip(names, map(float, points[i]))), **r)
-            f.write(json.dumps(rec) + "\n")
-            records.append(rec)
-        f.flush()
-        os.fsync(f.fileno())
+    def write(idx, recs):
+        batch = [(points[i], dict(key=keys[i], params=dict(zip(names, map(float, points[i]))), **r))
+                 for i, r in zip(idx, recs)]
+        store.put_many(batch)  # one transaction: a kill keeps the whole task or none of it
+        store.export_jsonl(out)
+        records.extend(rec for _, rec in batch)
         if bar is not None:
             bar.update(len(idx))
         if on_chunk is not None:
             on_chunk(recs)
 
-    with open(out, "a") as f:
-        if not distributed:
-            for idx in cut(1):
-                write(idx, run_chunk(model, points[idx], names), f)
-        else:
-            from distributed import Client, as_completed
+    store.export_jsonl(out)
+    if not distributed:
+        for idx in cut(1):
+            write(idx, run_chunk(model, points[idx], names))
+    else:
+        from distributed import Client, as_completed
 
-            own_cluster = None
-            if client is None:
-                pin = None
-                if scheduler is None:
-                    own_cluster, pin = local_cluster(workers, threads)
-                client = Client(scheduler or own_cluster, set_as_default=False)
-                if pin is not None:
-                    client.register_plugin(pin)
-            try:
-                # each chunk is a chain of tasks of a few points, each started from its
-                # predecessor's last equilibrium; Dask runs a chain's next task where its input
-                # lies (the worker that holds the factors), the client writes each task's points
-                # as it completes, and a killed worker's tasks are rerun from the last state
-                # Dask still holds
-                # (earlier chains first: a worker finishes its chain before it starts another,
-                # so that each point is the process's next solve after its predecessor)
-                futures = {}
-                for c, idx in enumerate(cut(max(1, sum(client.nthreads().values())))):
-                    prev = None
-                    for links in _links(idx):
-                        prev = client.submit(run_link, model, points[links], prev, tuple(names), pure=False,
-                                             priority=-c)
-                        futures[prev] = links
-                for fut in as_completed(list(futures), loop=client.loop):
-                    write(futures.pop(fut), fut.result()[0], f)
-            finally:
-                if own_cluster is not None:
-                    client.close()
-                    own_cluster.close()
+        from jaxmorph.inverse.cluster import local_cluster
+
+        own_cluster = None
+        if client is None:
+            pin = None
+            if scheduler is None:
+                own_cluster, pin = local_cluster(workers, threads)
+            client = Client(scheduler or own_cluster, set_as_default=False)
+            if pin is not None:
+                client.register_plugin(pin)
+        try:
+            # each chunk is a chain of tasks of a few points, each started from its predecessor's
+            # last equilibrium; Dask runs a chain's next task where its input lies (the worker
+            # that holds the factors), the client writes each task's points as it completes, and
+            # a killed worker's tasks are rerun from the last state Dask still holds (earlier
+            # chains first: a worker finishes its chain before it starts another)
+            futures = {}
+            for c, idx in enumerate(cut(max(1, sum(client.nthreads().values())))):
+                prev = None
+                for links in _links(idx):
+                    prev = client.submit(run_link, model, points[links], prev, tuple(names), pure=False, priority=-c)
+                    futures[prev] = links
+            for fut in as_completed(list(futures), loop=client.loop):
+                write(futures.pop(fut), fut.result()[0])
+        finally:
+            if own_cluster is not None:
+                client.close()
+                own_cluster.close()
     if bar is not None:
         bar.close()
     rank = {k: i for i, k in enumerate(keys)}

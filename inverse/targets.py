@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.errors import ParameterError
+from jaxmorph.io.confined import input_file
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,7 @@ class Target:
 
 def _read_text(path, what: str) -> str:
     """The text of a target file; a missing, unreadable or empty file is a ParameterError."""
-    p = Path(path)
-    if not p.exists():
-        raise ParameterError(f"{what} file {p}: does not exist")
-    if not p.is_file():
-        raise ParameterError(f"{what} file {p}: is not a file")
+    p = input_file(path, f"{what} file")  # a folder, pipe or device is refused before it is opened
     try:
         text = p.read_text()
     except UnicodeDecodeError as err:
@@ -250,9 +247,8 @@ def _mesh_points(p: Path):
     from jaxmorph.errors import MeshError
     from jaxmorph.mesh.topology import FROM_MESHIO, boundary_facets
 
-    if not p.exists():
-        raise ParameterError(f"shape target file {p}: does not exist")
-    if p.is_file() and p.stat().st_size == 0:
+    input_file(p, "shape target file")
+    if p.stat().st_size == 0:
         raise ParameterError(f"shape target file {p}: is empty (0 bytes); {_EXPECTED['target']}")
     try:
         m = meshio.read(p)
@@ -352,7 +348,7 @@ def load_target(path, dim: int | None = None):
     ``("metrics", [Target], note)`` for a metric or width CSV, ``("shape", points, note)`` for a
     point cloud or mesh. A .csv is told apart by its header: metric,value[,sigma]; stage,tissue,
     left_width,...; x,y[,z] or numbers (points); anything else is a ParameterError."""
-    p = Path(path)
+    p = input_file(path, "target file")
     if p.suffix.lower() == ".csv":
         header, rows = _csv_rows(p, _read_text(p, "target"))
         if any(h in header for h in _WIDTH_NEED):

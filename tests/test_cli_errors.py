@@ -597,7 +597,7 @@ def test_sweep_resume_over_lines_without_key_non_utf8_and_truncated(capsys, tmp_
                                "--out", str(out), "--resume"])
     assert rc == 0 and "Traceback" not in err, err
     recs = [json.loads(ln) for ln in (out / "sweep.jsonl").read_text().splitlines()]
-    assert [r["key"] for r in recs] == ["lower:lR=1", "lower:lR=1.1"] and all(r["ok"] for r in recs)
+    assert [r["key"] for r in recs] == ["lower:lR=1.0", "lower:lR=1.1"] and all(r["ok"] for r in recs)
 
 
 def test_read_json_record_names_the_file_and_the_problem(tmp_path):

@@ -145,7 +145,7 @@ _DASK_SWEEP = textwrap.dedent("""
     import jaxmorph
     from jaxmorph.inverse.sweep import ModelSpec, parse_grid, run_sweep
     from distributed import Client, LocalCluster
-    from jaxmorph.inverse.sweep import worker_env
+    from jaxmorph.inverse.cluster import worker_env
     if __name__ == "__main__":
         names, pts = parse_grid("lR=0.95:1.05:5,lh=1.0:1.04:6")
         spec = ModelSpec.of("bilayer2d")

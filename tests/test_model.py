@@ -206,7 +206,7 @@ def test_user_model_file_grows_a_box_exactly(tmp_path):
     with pytest.raises(ParameterError, match="regions.c: unknown region"):
         load_model_file(tmp_path / "bad.toml")
     (tmp_path / "out.toml").write_text('[mesh]\nfile = "../elsewhere/box.vtu"\n')
-    with pytest.raises(ParameterError, match="outside the model file's folder"):
+    with pytest.raises(ParameterError, match="leaves its folder"):
         load_model_file(tmp_path / "out.toml")
 
 

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+from jaxmorph.errors import ParameterError
+from jaxmorph.io.confined import input_file
 from jaxmorph.io.atomic import atomic_path
 
 import numpy as np
@@ -39,7 +41,10 @@ def read_json_record(path, required: dict | None = None) -> tuple[dict | None, s
     bool is none). Never raises for the file's content: resuming treats such a run as not done."""
     path = Path(path)
     try:
+        input_file(path, "record")  # a pipe or device in its place is not read (it would block)
         raw = path.read_bytes()
+    except ParameterError as exc:
+        return None, str(exc)
     except FileNotFoundError:
         return None, f"{path} does not exist"
     except OSError as exc:

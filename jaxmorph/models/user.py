@@ -41,6 +41,7 @@ from jaxmorph.constraints import fix, nearest_node
 from jaxmorph.elements import element_geometry
 from jaxmorph.elements.linalg3 import det3
 from jaxmorph.errors import ParameterError
+from jaxmorph.io.confined import input_file, referenced_file
 from jaxmorph.growth import cylindrical_frames
 from jaxmorph.mesh import Mesh, read_mesh
 from jaxmorph.model import RegionalSolid, regional_setup
@@ -195,9 +196,7 @@ def load_model_file(path) -> UserModel:
     """A :class:`UserModel` from a TOML model file (module docstring)."""
     from jaxmorph.errors import JaxmorphError
 
-    p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"model file {p}: does not exist or is not a file")
+    p = input_file(path, "model file")
     try:
         spec = tomllib.loads(p.read_text())
     except UnicodeDecodeError:
@@ -213,11 +212,7 @@ def load_model_file(path) -> UserModel:
     if not isinstance(f, str) or mesh:
         raise ParameterError(f"model file {p}: [mesh] needs file = \"...\" (relative to the model file) and "
                              f"nothing else")
-    mfile = (p.parent / f)
-    try:
-        mfile.resolve().relative_to(p.parent.resolve())
-    except ValueError:
-        raise ParameterError(f"model file {p}: mesh.file {f!r} lies outside the model file's folder") from None
+    mfile = referenced_file(p, f, "mesh.file")  # inside the model file's folder, a regular file
     try:
         return from_mesh(mfile, spec.get("material"), spec.get("regions"), spec.get("groups"), spec.get("frames"),
                          spec.get("bc", []))

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxmorph.errors import MeshError, MeshWarning
+from jaxmorph.io.confined import input_file, referenced_file, require_bytes
 from jaxmorph.mesh.io.formats import KIND, MAIN_ORDER, file_format
 from jaxmorph.mesh.io.tags import assemble, integers
 from jaxmorph.mesh.mesh import CELL_TYPES, Mesh
@@ -30,10 +31,7 @@ def read_mesh(path) -> Mesh:
     """
     path = Path(path)
     fmt = file_format(path)
-    if not path.exists():
-        raise MeshError(f"mesh file {path}: does not exist")
-    if not path.is_file():
-        raise MeshError(f"mesh file {path}: is not a file")
+    input_file(path, "mesh file", MeshError)  # a folder, pipe or device is refused before opening
     if path.stat().st_size == 0:
         raise MeshError(f"mesh file {path}: not a valid {KIND[fmt]} file (empty)")
     try:
@@ -239,13 +237,25 @@ def _check_item(path: Path, item, where: str) -> None:
     got = None
     if fmt == "XML":
         got = len(text.split())
+    elif fmt == "Binary":
+        # raw numbers in another file: confined to this file's folder, and as many bytes as the
+        # declared shape needs — checked before meshio allocates or reads anything
+        raw = referenced_file(path, text, f"the Binary DataItem of {where}", MeshError)
+        precision = item.get("Precision", "4")
+        if precision not in ("1", "2", "4", "8"):
+            raise MeshError(f"mesh file {path}: DataItem of {where} has Precision {precision!r}; use 1, 2, 4 or 8")
+        try:
+            seek = int(item.get("Seek", "0"))
+        except ValueError:
+            raise MeshError(f"mesh file {path}: DataItem of {where} has Seek {item.get('Seek')!r}, not an integer") from None
+        require_bytes(raw, want * int(precision), f"mesh file {path}: the Binary DataItem of {where}", MeshError,
+                      offset=seek)
+        item.text = str(raw)
     elif fmt == "HDF":
         import h5py
 
         fname, _, key = text.partition(":")
-        h5 = path.parent / fname
-        if not h5.is_file():
-            raise MeshError(f"mesh file {path}: DataItem of {where} refers to {h5}, which does not exist")
+        h5 = referenced_file(path, fname, f"the HDF DataItem of {where}", MeshError)
         try:
             with h5py.File(h5, "r") as f:
                 ds = f.get(key.lstrip("/"))
@@ -255,6 +265,9 @@ def _check_item(path: Path, item, where: str) -> None:
                             f"({err})") from err
         if got < 0:
             raise MeshError(f"mesh file {path}: DataItem of {where} refers to {key!r}, not a dataset of {h5}")
+    elif fmt != "XML":
+        raise MeshError(f"mesh file {path}: DataItem of {where} has Format {fmt!r}; jaxmorph reads XML, HDF and "
+                        f"Binary")
     if got is not None and got != want:
         raise MeshError(f"mesh file {path}: DataItem of {where} declares Dimensions \"{dims}\" "
                         f"({want} values) but holds {got}")

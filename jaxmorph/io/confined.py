@@ -1,0 +1,82 @@
+"""Confined file reads: the one place that decides whether a path may be read.
+
+Every reader of user files (meshes, targets, model files, resume records and stores) asks here
+first, so that a file never makes jaxmorph read outside itself or hang:
+
+* :func:`input_file` — the file is a regular file (not a folder, a named pipe, a socket or a
+  device, which would block or stream forever), checked with ``stat`` before it is opened;
+* :func:`referenced_file` — a file that another file names (an XDMF ``DataItem``'s binary or HDF5
+  file, a model file's mesh) is relative, has no ``..`` component and resolves, symlinks
+  followed, inside the referencing file's folder; and is a regular file;
+* :func:`require_bytes` — it holds at least the bytes its declared shape needs, checked before
+  anything is allocated for it.
+
+Each refusal is the caller's error type (``error=``, e.g. MeshError) naming the file and what is
+wrong.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path, PurePath
+
+from jaxmorph.errors import ParameterError
+
+__all__ = ["input_file", "referenced_file", "require_bytes", "file_kind"]
+
+
+def file_kind(mode: int) -> str:
+    """What a ``st_mode`` is, in words."""
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a named pipe"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def input_file(path, what: str = "input file", error: type[Exception] = ParameterError) -> Path:
+    """``path`` as a Path if it is an existing regular file (``stat`` follows symlinks); else
+    ``error`` naming it and what it is."""
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise error(f"{what} {p}: does not exist") from None
+    except OSError as err:
+        raise error(f"{what} {p}: cannot be read ({err.strerror or err})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {p}: is {file_kind(st.st_mode)}, not a regular file")
+    return p
+
+
+def referenced_file(base, ref: str, what: str, error: type[Exception] = ParameterError) -> Path:
+    """The file ``ref`` that the file ``base`` names, confined to ``base``'s folder: relative, no
+    ``..``, resolving (symlinks followed) inside that folder, and a regular file."""
+    base = Path(base)
+    ref = (ref or "").strip()
+    if not ref:
+        raise error(f"{base}: {what} names no file")
+    pure = PurePath(ref)
+    if pure.is_absolute() or ref.startswith("~"):
+        raise error(f"{base}: {what} names {ref!r}, an absolute path; files it refers to must lie in its "
+                    f"own folder ({base.parent})")
+    if ".." in pure.parts:
+        raise error(f"{base}: {what} names {ref!r}, which leaves its folder ('..'); files it refers to must lie "
+                    f"in {base.parent}")
+    folder = base.parent.resolve()
+    target = (base.parent / pure).resolve()
+    try:
+        target.relative_to(folder)
+    except ValueError:
+        raise error(f"{base}: {what} names {ref!r}, which resolves to {target}, outside its folder {folder} "
+                    f"(a symbolic link out)") from None
+    return input_file(base.parent / pure, f"{base}: {what}", error)
+
+
+def require_bytes(path, nbytes: int, what: str, error: type[Exception] = ParameterError, offset: int = 0) -> None:
+    """``error`` unless ``path`` holds at least ``offset + nbytes`` bytes."""
+    size = os.stat(path).st_size
+    if nbytes < 0 or offset < 0 or size < offset + nbytes:
+        raise error(f"{what}: {path} holds {size} bytes, but its declared shape needs {nbytes}"
+                    + (f" from byte {offset}" if offset else ""))
