@@ -249,8 +249,12 @@ def sweep_identity(model, names: Sequence[str], points: np.ndarray) -> dict:
     """What makes a sweep the same run: the model (constructor, options and set values), the
     parameter names, the grid (its exact values) and the code version."""
     import hashlib
+    import importlib.metadata
 
-    from jaxmorph import __version__
+    try:
+        version = importlib.metadata.version("jaxmorph")
+    except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH
+        version = "unknown"
 
     if isinstance(model, ModelSpec):
         m = dict(name=model.name, options=[list(o) for o in model.options], values=[list(v) for v in model.values])
@@ -259,7 +263,7 @@ def sweep_identity(model, names: Sequence[str], points: np.ndarray) -> dict:
     pts = np.ascontiguousarray(np.asarray(points, dtype="<f8"))
     return dict(model=m, names=list(names), grid=dict(points=int(pts.shape[0]),
                                                        sha1=hashlib.sha1(pts.tobytes()).hexdigest()),
-                version=__version__)
+                version=version)
 
 
 def _adopt_jsonl(store: RunStore, out: Path, names: Sequence[str], points: np.ndarray) -> None:

@@ -22,14 +22,16 @@ import argparse
 import json
 import os
 import re
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from jaxmorph.cli_args import finite, integer, poisson, positive, start_run
-from jaxmorph.errors import JaxmorphError, ParameterError
+from jaxmorph.errors import JaxmorphError, ParameterError, Terminated
 from jaxmorph.io.paths import prepare_output_dir
 
-USAGE, FAILED, INTERRUPTED = 2, 1, 130
+USAGE, FAILED, INTERRUPTED, TERMINATED = 2, 1, 130, 143
 
 
 # ----------------------------------------------------------------------------------------------
@@ -403,11 +405,12 @@ def main(argv=None) -> int:
     try:
         check_environment()
         return int(args.func(args) or 0)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if args.debug:
             raise
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return INTERRUPTED
+        term = isinstance(exc, Terminated)
+        print(f"{prog}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+        return TERMINATED if term else INTERRUPTED
     except Exception as exc:
         msg = error_message(exc)
         if msg is None or args.debug:
@@ -418,5 +421,28 @@ def main(argv=None) -> int:
         linear._PROCESS_DEFAULT.update(saved)
 
 
+def _on_signal(signum, frame):
+    from jaxmorph.solve.hostcall import request_stop
+
+    request_stop()  # a computation in flight fails at its next host call instead of running on
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def run() -> None:
+    """The console entry point: :func:`main` with SIGINT and SIGTERM turned into a clean stop
+    (finished results kept, temporary files removed by the code they unwind through, exit 130 /
+    143). After a signal the process leaves with ``os._exit``: XLA threads of a computation that
+    was in flight must not run on while the interpreter is torn down (that ended in SIGSEGV)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _on_signal)
+        signal.signal(signal.SIGTERM, _on_signal)
+    code = main()
+    if code in (INTERRUPTED, TERMINATED):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

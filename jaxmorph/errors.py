@@ -31,3 +31,7 @@ class ConvergenceError(JaxmorphError, RuntimeError):
 class MeshWarning(UserWarning):
     """A mesh is usable but likely not what was meant: coincident unconnected nodes (a hidden
     crack), or integer tags in a mesh file that could not be mapped to regions or facet sets."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: the ``jaxmorph`` command stops as on Ctrl-C, with exit 143."""

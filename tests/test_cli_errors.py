@@ -265,8 +265,12 @@ def test_linear_solver_from_the_environment_is_checked_at_start(capsys, tmp_path
         assert rc == 2
         line = one_line(err)
         assert "JAXMORPH_LINEAR_SOLVER" in line and "'bogus'" in line and "superlu" in line
-    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "superlu")  # a known one passes this check
+    from jaxmorph.solve import pattern
+
+    monkeypatch.setitem(pattern._PROCESS_DEFAULT, "name", None)  # restored after the test
+    monkeypatch.setenv("JAXMORPH_LINEAR_SOLVER", "superlu")  # a known one passes this check ...
     cli.check_environment()
+    assert pattern.default_backend_name() == "superlu"  # ... and becomes the process's Auto() choice
 
 
 def test_sweep_output_that_exists_is_refused_without_resume(capsys, tmp_path, no_work):

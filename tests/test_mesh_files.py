@@ -86,7 +86,7 @@ def test_missing_file_and_directory(tmp_path):
         read_mesh(tmp_path / "nope.xdmf")
     d = tmp_path / "dir.vtu"
     d.mkdir()
-    with pytest.raises(MeshError, match=named(d) + " is not a file"):
+    with pytest.raises(MeshError, match=named(d) + " is a folder, not a regular file"):
         read_mesh(d)
 
 

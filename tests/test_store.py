@@ -189,3 +189,30 @@ def test_confined_helpers(tmp_path):
     with pytest.raises(ParameterError, match="does not exist"):
         input_file(tmp_path / "nope")
     assert json.loads(json.dumps(str(store_path(tmp_path / "s.jsonl")))).endswith("s.sqlite")
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_mid_sweep_stops_cleanly_and_resume_completes_it(tmp_path, sig, code):
+    """SIGINT / SIGTERM while points are being solved: exit 130 / 143 with one line, no traceback,
+    no crash, no temporary file; the stored points survive and --resume adds the rest once."""
+    import signal
+
+    out = tmp_path / "sw"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAXMORPH_CACHE_DIR=str(tmp_path / "xla"))
+    cmd = [sys.executable, "-m", "jaxmorph.cli", "sweep", "--model", "bilayer2d", "--grid", "lh=1.0:1.3:40",
+           "--workers", "0", "--chunk", "2", "--out", str(out)]
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while time.time() - t0 < 240 and len(read_results(out / "sweep.jsonl")) < 4:
+        time.sleep(0.05)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err[-2000:]
+    assert "Traceback" not in err and err.strip().splitlines()[-1].endswith("interrupted" if code == 130 else "terminated")
+    assert not [f for f in os.listdir(out) if f.endswith(".tmp")]
+    n = len(read_results(out / "sweep.jsonl"))
+    assert 4 <= n < 40
+    r = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    keys = [x["key"] for x in read_results(out / "sweep.jsonl")]
+    assert len(keys) == 40 and len(set(keys)) == 40

@@ -50,28 +50,40 @@ def input_file(path, what: str = "input file", error: type[Exception] = Paramete
     return p
 
 
-def referenced_file(base, ref: str, what: str, error: type[Exception] = ParameterError) -> Path:
+def referenced_file(base, ref: str, what: str, error: type[Exception] = ParameterError,
+                    prefix: str | None = None) -> Path:
     """The file ``ref`` that the file ``base`` names, confined to ``base``'s folder: relative, no
-    ``..``, resolving (symlinks followed) inside that folder, and a regular file."""
+    ``..``, resolving (symlinks followed) inside that folder, and a regular file. Messages start
+    with ``prefix`` (default the base file's path)."""
     base = Path(base)
+    head = str(base) if prefix is None else prefix
     ref = (ref or "").strip()
     if not ref:
-        raise error(f"{base}: {what} names no file")
+        raise error(f"{head}: {what} names no file")
     pure = PurePath(ref)
     if pure.is_absolute() or ref.startswith("~"):
-        raise error(f"{base}: {what} names {ref!r}, an absolute path; files it refers to must lie in its "
+        raise error(f"{head}: {what} names {ref!r}, an absolute path; files it refers to must lie in its "
                     f"own folder ({base.parent})")
     if ".." in pure.parts:
-        raise error(f"{base}: {what} names {ref!r}, which leaves its folder ('..'); files it refers to must lie "
+        raise error(f"{head}: {what} names {ref!r}, which leaves its folder ('..'); files it refers to must lie "
                     f"in {base.parent}")
     folder = base.parent.resolve()
     target = (base.parent / pure).resolve()
     try:
         target.relative_to(folder)
     except ValueError:
-        raise error(f"{base}: {what} names {ref!r}, which resolves to {target}, outside its folder {folder} "
+        raise error(f"{head}: {what} names {ref!r}, which resolves to {target}, outside its folder {folder} "
                     f"(a symbolic link out)") from None
-    return input_file(base.parent / pure, f"{base}: {what}", error)
+    path = base.parent / pure
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise error(f"{head}: {what} refers to {path}, which does not exist") from None
+    except OSError as err:
+        raise error(f"{head}: {what} refers to {path}, which cannot be read ({err.strerror or err})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{head}: {what} refers to {path}, which is {file_kind(st.st_mode)}, not a regular file")
+    return path
 
 
 def require_bytes(path, nbytes: int, what: str, error: type[Exception] = ParameterError, offset: int = 0) -> None:

@@ -212,7 +212,7 @@ def load_model_file(path) -> UserModel:
     if not isinstance(f, str) or mesh:
         raise ParameterError(f"model file {p}: [mesh] needs file = \"...\" (relative to the model file) and "
                              f"nothing else")
-    mfile = referenced_file(p, f, "mesh.file")  # inside the model file's folder, a regular file
+    mfile = referenced_file(p, f, "mesh.file", prefix=f"model file {p}")  # inside the model file's folder, a regular file
     try:
         return from_mesh(mfile, spec.get("material"), spec.get("regions"), spec.get("groups"), spec.get("frames"),
                          spec.get("bc", []))

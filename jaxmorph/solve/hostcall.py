@@ -105,6 +105,15 @@ _capsule_new.argtypes = [C.c_void_p, C.c_char_p, C.c_void_p]
 #: target name → (host function, the ctypes handler: kept alive for the life of the process)
 _TARGETS: dict[str, tuple[Callable, object]] = {}
 _LOCK = threading.Lock()
+#: set by :func:`request_stop` (the CLI's SIGINT/SIGTERM handler): every later host call fails at
+#: once, so a computation in flight ends within one call instead of running on beside an exiting
+#: interpreter
+_STOP = threading.Event()
+
+
+def request_stop() -> None:
+    """Make every host call from now on fail with "interrupted" (a signal arrived)."""
+    _STOP.set()
 
 
 def _array(ptr: int) -> np.ndarray:
@@ -151,6 +160,8 @@ def _make_handler(fn: Callable) -> object:
         try:
             if frame.stage != _STAGE_EXECUTE:
                 return None
+            if _STOP.is_set():
+                return _error(frame, "interrupted: the run was stopped by a signal")
             # inputs are copied: XLA reuses its buffers, and a solver may keep what it was given
             args = [np.array(_array(frame.args.items[i])) for i in range(frame.args.size)]
             rets = [_array(frame.rets.items[i]) for i in range(frame.rets.size)]

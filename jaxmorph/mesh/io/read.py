@@ -240,7 +240,7 @@ def _check_item(path: Path, item, where: str) -> None:
     elif fmt == "Binary":
         # raw numbers in another file: confined to this file's folder, and as many bytes as the
         # declared shape needs — checked before meshio allocates or reads anything
-        raw = referenced_file(path, text, f"the Binary DataItem of {where}", MeshError)
+        raw = referenced_file(path, text, f"DataItem of {where}", MeshError, prefix=f"mesh file {path}")
         precision = item.get("Precision", "4")
         if precision not in ("1", "2", "4", "8"):
             raise MeshError(f"mesh file {path}: DataItem of {where} has Precision {precision!r}; use 1, 2, 4 or 8")
@@ -248,14 +248,14 @@ def _check_item(path: Path, item, where: str) -> None:
             seek = int(item.get("Seek", "0"))
         except ValueError:
             raise MeshError(f"mesh file {path}: DataItem of {where} has Seek {item.get('Seek')!r}, not an integer") from None
-        require_bytes(raw, want * int(precision), f"mesh file {path}: the Binary DataItem of {where}", MeshError,
+        require_bytes(raw, want * int(precision), f"mesh file {path}: DataItem of {where}", MeshError,
                       offset=seek)
         item.text = str(raw)
     elif fmt == "HDF":
         import h5py
 
         fname, _, key = text.partition(":")
-        h5 = referenced_file(path, fname, f"the HDF DataItem of {where}", MeshError)
+        h5 = referenced_file(path, fname, f"DataItem of {where}", MeshError, prefix=f"mesh file {path}")
         try:
             with h5py.File(h5, "r") as f:
                 ds = f.get(key.lstrip("/"))
