@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxmorph.cli_args import finite, integer, positive, start_run
+from jaxmorph.cli_args import integer, number_in, start_run
 
 
 def _check_model_args(args) -> None:
@@ -319,11 +319,11 @@ def register(sub) -> None:
     f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
                    help="initial values of fitted names, e.g. right:lz=1.0 (default the model's values)")
     f.add_argument("--method", default="gauss-newton", choices=["gauss-newton", "lbfgs", "adam"])
-    f.add_argument("--starts", type=integer(), default=1, help="multi-start: number of initial guesses (≥ 1)")
-    f.add_argument("--max-steps", type=integer(), default=40, help="optimiser steps per start (≥ 1)")
-    f.add_argument("--lr", type=finite, default=0.02, help="Adam's learning rate (> 0; --method adam)")
+    f.add_argument("--starts", type=integer(1, 1000), default=1, help="multi-start: number of initial guesses (≥ 1)")
+    f.add_argument("--max-steps", type=integer(1, 10_000), default=40, help="optimiser steps per start (≥ 1)")
+    f.add_argument("--lr", type=number_in(0, 10.0), default=0.02, help="Adam's learning rate (> 0; --method adam)")
     f.add_argument("--volume-conserving", action="store_true", help="constrain λR λh λz = 1 in each fitted group")
-    f.add_argument("--bounds", type=positive, nargs=2, metavar=("LO", "HI"),
+    f.add_argument("--bounds", type=number_in(0, 1e6), nargs=2, metavar=("LO", "HI"),
                    help="bounds 0 < LO < HI on every fitted positive parameter")
     common(f)
     f.set_defaults(func=cmd_fit)
@@ -331,17 +331,17 @@ def register(sub) -> None:
     s.add_argument("--params", default=None, help="names, e.g. left:lz,right:lz (default the left stretches)")
     s.add_argument("--at", action="append", default=[], metavar="NAME=VALUE",
                    help="the point, e.g. right:lz=1.05 (default the model's values)")
-    s.add_argument("--fd-column", type=integer(), default=None,
+    s.add_argument("--fd-column", type=integer(0, 10_000), default=None,
                    help="column checked by finite differences (default the last parameter)")
     common(s)
     s.set_defaults(func=cmd_sensitivity)
     w = sub.add_parser("sweep", help="path-following, resumable parameter sweep on Dask")
     w.add_argument("--grid", required=True, help="e.g. 'left:lz=0.8:1.3:11,right:lz=1:1.2:5' (lz, lr: left side)")
-    w.add_argument("--workers", type=integer(), default=None,
+    w.add_argument("--workers", type=integer(0, 1024), default=None,
                    help="local Dask worker processes (default: one per core / --threads; 0: in this process)")
-    w.add_argument("--threads", type=integer(), default=1, help="threads per worker (MKL and XLA), default 1")
+    w.add_argument("--threads", type=integer(1, 256), default=1, help="threads per worker (MKL and XLA), default 1")
     w.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler (e.g. tcp://host:8786)")
-    w.add_argument("--chunk", type=integer(), default=None,
+    w.add_argument("--chunk", type=integer(1, 1_000_000), default=None,
                    help="points per task, path-followed inside (default: about four tasks per worker)")
     w.add_argument("--resume", action="store_true")
     common(w)

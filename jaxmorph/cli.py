@@ -19,19 +19,17 @@ show theirs.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
 import signal
 import sys
 import threading
 from pathlib import Path
 
-from jaxmorph.cli_args import finite, integer, poisson, positive, start_run
+from jaxmorph.cli_args import integer, number_in, poisson, start_run
+from jaxmorph.cli_errors import INTERRUPTED, TERMINATED, USAGE, _one_line, error_message, exit_code
 from jaxmorph.errors import JaxmorphError, ParameterError, Terminated
 from jaxmorph.io.paths import prepare_output_dir
 
-USAGE, FAILED, INTERRUPTED, TERMINATED = 2, 1, 130, 143
 
 
 # ----------------------------------------------------------------------------------------------
@@ -50,64 +48,6 @@ class _Parser(argparse.ArgumentParser):
                         if isinstance(a, argparse._SubParsersAction)), None)
             (sub or self).error(f"unrecognized arguments: {' '.join(extra)}")
         return ns
-
-
-def _one_line(text: str) -> str:
-    return " ".join(ln.strip() for ln in str(text).splitlines() if ln.strip())
-
-
-#: exceptions raised inside a host callback that are programming errors, not input errors
-_PROGRAMMING = {"TypeError", "AttributeError", "NameError", "IndexError", "KeyError", "AssertionError",
-                "UnboundLocalError", "ImportError", "ModuleNotFoundError", "NotImplementedError",
-                "RecursionError", "ZeroDivisionError", "SyntaxError"}
-_RUNTIME_ERRORS = {"JaxRuntimeError", "XlaRuntimeError", "EquinoxRuntimeError"}
-
-
-def runtime_error_message(exc: BaseException) -> str | None:
-    """The meaningful line of a runtime error raised inside compiled JAX code — the
-    ``eqx.error_if`` message, or the Python exception inside a ``pure_callback`` ("CpuCallback
-    error") — or None where that exception is a programming error (TypeError, KeyError, ...)."""
-    text = str(exc)
-    lines = text.splitlines()
-    for k, ln in enumerate(lines):
-        m = re.match(r"^\s*(?:[\w.]*\.)?_?EquinoxRuntimeError: (.*)$", ln)
-        if m:
-            msg = [m.group(1).strip()]
-            for more in lines[k + 1:]:
-                if not more.strip() or more.startswith("---"):
-                    break
-                msg.append(more.strip())
-            return " ".join(msg)
-    if "Traceback (most recent call last):" in text:
-        tail = text.rsplit("Traceback (most recent call last):", 1)[1].splitlines()
-        raised = [ln for ln in tail if ln and not ln[0].isspace() and re.match(r"^[A-Za-z_][\w.]*(: |$)", ln)]
-        if raised:
-            name, _, msg = raised[-1].partition(": ")
-            if name.rsplit(".", 1)[-1] in _PROGRAMMING:
-                return None
-            return msg.strip() or name
-    first = next((ln.strip() for ln in lines if ln.strip()), type(exc).__name__)
-    return re.sub(r"^(INTERNAL|UNKNOWN|FAILED_PRECONDITION|INVALID_ARGUMENT): ", "", first)
-
-
-def error_message(exc: BaseException) -> str | None:
-    """The one-line message of an error caused by the input or the environment, or None for a
-    programming error (which keeps its traceback)."""
-    if isinstance(exc, JaxmorphError):
-        return _one_line(str(exc)) or type(exc).__name__
-    if isinstance(exc, OSError):
-        if exc.filename is not None:
-            where = f"{exc.filename}" + (f" -> {exc.filename2}" if exc.filename2 is not None else "")
-            return _one_line(f"{where}: {exc.strerror or exc}")
-        return _one_line(str(exc)) or type(exc).__name__
-    if isinstance(exc, UnicodeDecodeError):
-        return f"cannot read text as {exc.encoding} (byte {exc.start}: {exc.reason})"
-    if isinstance(exc, json.JSONDecodeError):
-        return f"invalid JSON: {exc}"
-    if {c.__name__ for c in type(exc).__mro__} & _RUNTIME_ERRORS:
-        msg = runtime_error_message(exc)
-        return None if msg is None else _one_line(msg)
-    return None
 
 
 def refuse(args, exc: BaseException) -> int:
@@ -324,31 +264,31 @@ def _add_lung_parser(sub) -> None:
     lp.add_argument("--case", type=integer(), default=1, choices=[1, 2, 3, 4],
                     help="1 circular/circular, 2 circular epithelium in elliptical ROI, 3 elliptical in "
                          "circular, 4 elliptical in elliptical (default 1)")
-    lp.add_argument("--L", type=positive, default=20.0, help="basal tip to pleural surface, µm (thesis 10, 20, 30)")
-    lp.add_argument("--thickness", type=positive, default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
+    lp.add_argument("--L", type=number_in(0, 1e4), default=20.0, help="basal tip to pleural surface, µm (thesis 10, 20, 30)")
+    lp.add_argument("--thickness", type=number_in(0, 1e4), default=15.0, help="epithelial thickness Φ, µm (thesis 15, 5)")
     lp.add_argument("--axes-of", default="apical", choices=["apical", "mid"],
                     help="the surface the lumen axes describe (default apical: valid for every Φ)")
     lp.add_argument("--lumen-axes", default=None, metavar="A,B",
                     help="semi-axes of the elliptical lumen, µm (default 20,10; the circular lumen has the same area)")
-    lp.add_argument("--tube-length", type=positive, default=30.0, help="straight part of the tubule, µm (default 30)")
-    lp.add_argument("--area-ratio", type=positive, default=4.0,
+    lp.add_argument("--tube-length", type=number_in(0, 1e5), default=30.0, help="straight part of the tubule, µm (default 30)")
+    lp.add_argument("--area-ratio", type=number_in(0, 1e4), default=4.0,
                     help="ROI cross-section area / area inside the basal cross-section (default 4)")
-    lp.add_argument("--roi-aspect", type=positive, default=2.0, help="aspect ratio of an elliptical ROI (default 2)")
+    lp.add_argument("--roi-aspect", type=number_in(0, 1e3), default=2.0, help="aspect ratio of an elliptical ROI (default 2)")
     lp.add_argument("--all", action="store_true",
                     help="cases 1-4 × L 10, 20, 30 × Φ 15, 5, the Fig. 5.19 geometry, and the L at which each "
                          "flux pattern changes")
     lp.add_argument("--fig519", action="store_true",
                     help="the Fig. 5.19 geometry: midsurface axes 40 × 20 µm, Φ = 15 µm (self-intersects)")
     lp.add_argument("--transition", action="store_true", help="also locate the L at which the pattern changes")
-    lp.add_argument("--beta", type=finite, default=0.1,
+    lp.add_argument("--beta", type=number_in(-1e3, 1e3, lo_open=False), default=0.1,
                     help="growth law λ = 1 + β q/k (default 0.1; a β < 0 must keep λ > 0 where the flux is largest)")
     lp.add_argument("--profile", default="uniform", choices=["uniform", "basal", "apical"],
                     help="through-thickness weight of the growth (default uniform)")
     lp.add_argument("--nu", type=poisson, default=0.45, help="Poisson ratio of the epithelium, -1 < ν < 0.5 (default 0.45)")
-    lp.add_argument("--growth-steps", type=integer(minimum=1), default=None, metavar="N",
+    lp.add_argument("--growth-steps", type=integer(1, 1000), default=None, metavar="N",
                     help="iterated growth (beyond the thesis): the growth in N steps, the transport solved again "
                          "on the grown shape before each; per-step summary and tip-profile figure")
-    lp.add_argument("--order", type=integer(2), default=None,
+    lp.add_argument("--order", type=integer(2, 12), default=None,
                     help="through-thickness order p of the shell (default: from the thickness, the shell's rule)")
     lp.add_argument("--p-check", action="store_true",
                     help="solve every run again at p + 1 and report how its tip extension, aspect-ratio change "
@@ -408,15 +348,14 @@ def main(argv=None) -> int:
     except KeyboardInterrupt as exc:
         if args.debug:
             raise
-        term = isinstance(exc, Terminated)
-        print(f"{prog}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
-        return TERMINATED if term else INTERRUPTED
+        print(f"{prog}: {'terminated' if isinstance(exc, Terminated) else 'interrupted'}", file=sys.stderr)
+        return exit_code(exc, args._started)
     except Exception as exc:
         msg = error_message(exc)
         if msg is None or args.debug:
             raise
         print(f"{prog}: error: {msg}", file=sys.stderr)
-        return FAILED if args._started else USAGE
+        return exit_code(exc, args._started)
     finally:
         linear._PROCESS_DEFAULT.update(saved)
 

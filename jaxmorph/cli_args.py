@@ -40,6 +40,19 @@ def _poisson_check(v):
     return None
 
 
+def number_in(lo: float | None, hi: float | None, lo_open: bool = True):
+    """An argparse type: a finite number in (lo, hi] (``lo_open``) or [lo, hi]; None: unbounded.
+    Upper bounds keep finite inputs from overflowing downstream (a 1e308 µm length)."""
+    def check(v):
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            return f"must be {'>' if lo_open else '≥'} {lo:g}"
+        if hi is not None and v > hi:
+            return f"must be ≤ {hi:g}"
+        return None
+
+    return _number(check, "number")
+
+
 #: a finite number
 finite = _number(name="finite number")
 #: a finite number > 0
@@ -48,8 +61,8 @@ positive = _number(lambda v: None if v > 0 else "must be > 0", "positive number"
 poisson = _number(_poisson_check, "Poisson ratio")
 
 
-def integer(minimum: int | None = None):
-    """An argparse type: a plain integer (digits with an optional sign), at least ``minimum``."""
+def integer(minimum: int | None = None, maximum: int | None = None):
+    """An argparse type: a plain integer (digits with an optional sign) in [minimum, maximum]."""
 
     def conv(text):
         s = str(text).strip()
@@ -58,6 +71,8 @@ def integer(minimum: int | None = None):
         v = int(s)
         if minimum is not None and v < minimum:
             raise argparse.ArgumentTypeError(f"{text!r}: must be ≥ {minimum}")
+        if maximum is not None and v > maximum:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be ≤ {maximum}")
         return v
 
     conv.__name__ = "integer"

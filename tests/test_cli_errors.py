@@ -675,3 +675,23 @@ def test_a_writer_killed_inside_leaves_a_temporary_the_next_run_removes(tmp_path
     assert is_temporary(left.name) and not left.name.endswith(".json")
     atomic_write_json(tmp_path / "result.json", {"ok": True})
     assert [q.name for q in tmp_path.iterdir()] == ["result.json"]
+
+
+def test_readme_exit_code_table_is_the_cli_table():
+    """Each row of the README's "Errors and exit codes" table is what the CLI's one table gives."""
+    import re
+
+    from jaxmorph.cli_errors import exit_code
+    from jaxmorph.errors import ConvergenceError, MeshError, Terminated
+    from jaxmorph.io.store import RunMismatch, StoreBusy
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table = readme.split("## Errors and exit codes", 1)[1].split("\n\n", 3)[2]
+    codes = {int(m) for m in re.findall(r"^\| (\d+) \|", table, re.M)}
+    assert codes == {0, 1, 2, 130, 143}
+    assert exit_code(ParameterError("x"), started=False) == 2 and exit_code(MeshError("x"), started=False) == 2
+    assert exit_code(ParameterError("x"), started=True) == 1  # an input judged only during the run
+    assert exit_code(ConvergenceError("x"), started=True) == 1
+    assert exit_code(OSError("x"), started=False) == 2 and exit_code(OSError("x"), started=True) == 1
+    assert exit_code(RunMismatch("x"), started=True) == 2 and exit_code(StoreBusy("x"), started=False) == 2
+    assert exit_code(KeyboardInterrupt(), started=True) == 130 and exit_code(Terminated(), started=True) == 143

@@ -25,7 +25,7 @@ RANKS = [
     ["metrics", "plot", "study", "model"],
     ["scenarios"],
     ["models"],
-    ["verify", "cli", "cli_args", "cli_solve", "inverse"],
+    ["verify", "cli", "cli_args", "cli_errors", "cli_solve", "inverse"],
 ]
 RANK = {name: r for r, names in enumerate(RANKS) for name in names}
 

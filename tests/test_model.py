@@ -237,3 +237,20 @@ def test_import_sets_float64_and_nothing_else():
             "linear._PROCESS_DEFAULT['name'])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.split() == ["True", "None", "False", "None"], out.stdout + out.stderr
+
+
+def test_a_bad_value_gives_the_same_message_under_jit():
+    """The domain check of a parameter runs on traced values too (jit, grad): not "did not converge"."""
+    import equinox as eqx
+
+    model = bilayer2d()
+    with pytest.raises(ParameterError, match="parameter lower:lh: must be finite and > 0"):
+        model.complete({"lower:lh": -1.0})
+    f = jax.jit(lambda v: model.complete({"lower:lh": v})["lower:lh"] * 2)
+    assert float(f(1.5)) == 3.0
+    with pytest.raises(Exception, match="parameter lower:lh: must be finite and > 0"):
+        jax.block_until_ready(f(-1.0))
+    g = jax.jit(lambda v: model.complete({"all:nu": v})["all:nu"])
+    with pytest.raises(Exception, match=r"parameter all:nu: must be in \(-1, 0.5\)"):
+        jax.block_until_ready(g(0.5))
+    assert eqx  # equinox's runtime errors carry the message

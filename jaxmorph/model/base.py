@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxmorph.arrays import is_traced
 from jaxmorph.errors import ParameterError
-from jaxmorph.model.names import DOMAINS, STRETCHES, MATERIAL, check_value, split_name
+from jaxmorph.model.names import DOMAINS, MATERIAL, STRETCHES, check_value, domain_text, split_name
 from jaxmorph.solve import Continuation, NewtonOptions, Start
 from jaxmorph.solve.implicit import at_equilibrium, equilibrium, equilibrium_with_status
 
@@ -160,6 +160,10 @@ class Model(eqx.Module):
                 raise ParameterError(f"parameter {name}: expected {want}, got shape {a.shape}")
             if not traced:
                 check_value(name, self.quantity(name), np.asarray(a))
+            else:  # the same check on a traced value (jit, vmap, grad): the same message, at run time
+                lo, hi = self.domain(name)
+                a = eqx.error_if(a, ~jnp.all(jnp.isfinite(a) & (a > lo) & (a < hi)),
+                                 f"parameter {name}: must be {domain_text(self.quantity(name))}")
             out[name] = a
         return out
 
