@@ -181,6 +181,10 @@ def solve_point(model, theta, prev=None, names: Sequence[str] | None = None) -> 
     except ParameterError as exc:  # a point outside a parameter's domain: recorded, not run
         ok, m, reason = False, {}, str(exc)
     except (RuntimeError, FloatingPointError, ArithmeticError) as exc:
+        from jaxmorph.solve.hostcall import stop_requested
+
+        if stop_requested() is not None:  # a signal stopped the solve: the run ends, the point is not recorded
+            raise
         # a run-time failure of this point (e.g. a host solver error); programming errors propagate
         ok, m, reason = False, {}, f"{type(exc).__name__}: {str(exc).splitlines()[0][:300]}"
     if ok and not all(np.isfinite(v) for v in m.values()):

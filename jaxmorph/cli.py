@@ -351,6 +351,13 @@ def main(argv=None) -> int:
         print(f"{prog}: {'terminated' if isinstance(exc, Terminated) else 'interrupted'}", file=sys.stderr)
         return exit_code(exc, args._started)
     except Exception as exc:
+        from jaxmorph.solve.hostcall import stop_requested
+
+        sig = stop_requested()
+        if sig is not None and not args.debug:  # a signal stopped a computation in flight
+            term = sig == signal.SIGTERM
+            print(f"{prog}: {'terminated' if term else 'interrupted'}", file=sys.stderr)
+            return exit_code(Terminated() if term else KeyboardInterrupt(), args._started)
         msg = error_message(exc)
         if msg is None or args.debug:
             raise
@@ -361,9 +368,11 @@ def main(argv=None) -> int:
 
 
 def _on_signal(signum, frame):
-    from jaxmorph.solve.hostcall import request_stop
+    from jaxmorph.solve import hostcall
 
-    request_stop()  # a computation in flight fails at its next host call instead of running on
+    hostcall.request_stop(signum)  # a computation in flight fails at its host call instead of running on
+    if hostcall.in_host_call(threading.get_ident()):
+        return  # raising inside a ctypes callback is swallowed; the call fails instead (main() maps it)
     raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
 

@@ -471,3 +471,31 @@ def test_merge_points_groups_chains_and_keeps_first_appearance():
     assert first.tolist() == [0, 1, 2]
     assert inverse.tolist() == [0, 1, 2, 0, 2, 0]
     assert np.array_equal(pts[first][inverse][[0, 3, 5]], np.zeros((3, 3)))
+
+
+def test_topology_defects_are_refused_by_name():
+    """Defects that volumes and Jacobians do not show: a duplicated cell, a facet of three cells,
+    a quadratic edge with two midpoint nodes (a seam that is cut)."""
+    from jaxmorph.mesh import Mesh, box, check_mesh, rectangle
+
+    m = box(2, 2, 2, cell_type="tet10")
+    with pytest.raises(MeshError, match="same vertices .* a duplicated cell"):
+        check_mesh(Mesh(m.points, np.vstack([m.cells, m.cells[3:4]]), m.cell_type))
+    c = np.array(m.cells).copy()
+    pts = np.vstack([m.points, m.points[c[0, 4]]])
+    c[0, 4] = len(pts) - 1  # cell 0's midpoint of its edge 12 becomes a node of its own
+    with pytest.raises(MeshError, match="midpoint node .* do not conform"):
+        check_mesh(Mesh(pts, c, m.cell_type))
+    r = rectangle(2, 2, (1.0, 1.0), "tri3")
+    cells = np.asarray(r.cells)
+    # a third triangle on an interior edge of two others, positively oriented
+    e = next((a, b) for a, b in [(int(x), int(y)) for x, y in cells[:, [0, 1]]]
+             if sum(set((a, b)) <= set(row.tolist()) for row in cells) == 2)
+    far = [i for i in range(len(r.points)) if i not in e and i not in np.concatenate(
+        [row for row in cells if set(e) <= set(row.tolist())])][0]
+    tri = np.array([e[0], e[1], far])
+    x = np.asarray(r.points)[tri]
+    if np.cross(x[1] - x[0], x[2] - x[0]) < 0:
+        tri = tri[[0, 2, 1]]
+    with pytest.raises(MeshError, match="shared by 3 cells"):
+        check_mesh(Mesh(r.points, np.vstack([cells, tri]), "tri3"))

@@ -11,7 +11,7 @@ from jaxmorph.elements.geometry import element_geometry, jacobians
 from jaxmorph.elements.reference import get_element
 from jaxmorph.errors import MeshError, MeshWarning
 from jaxmorph.mesh.mesh import Mesh
-from jaxmorph.mesh.topology import n_vertices, p1_signed_volumes
+from jaxmorph.mesh.topology import LOCAL_EDGES, facet_counts, n_vertices, p1_signed_volumes, simplex_kind
 
 __all__ = ["check_mesh", "cell_quality", "merge_coincident_nodes", "merge_points", "orient_cells"]
 
@@ -71,13 +71,47 @@ def orient_cells(mesh: Mesh) -> Mesh:
     return Mesh(mesh.points, cells, mesh.cell_type, mesh.regions, mesh.facets, mesh.units)
 
 
+def _check_topology(cells: np.ndarray, cell_type: str) -> None:
+    """MeshError for a topology defect that volumes and Jacobians do not show: two cells on the
+    same vertices, a facet shared by more than two cells (overlapping or non-manifold cells), and
+    for quadratic cells an edge whose midpoint node differs between the cells that share it (a
+    non-conforming seam: the mesh is cut along it)."""
+    nv = n_vertices(cell_type)
+    vs = np.sort(cells[:, :nv], axis=1)
+    _, first, counts = np.unique(vs, axis=0, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        row = vs[first[np.argmax(counts > 1)]]
+        same = np.nonzero(np.all(vs == row, axis=1))[0]
+        raise MeshError(f"cells {_list(same)} have the same vertices {row.tolist()}: a duplicated cell")
+    fc = facet_counts(cells, cell_type)
+    over = np.argwhere(fc > 2)
+    if over.size:
+        e, f = (int(x) for x in over[0])
+        raise MeshError(f"facet {f} of cell {e} is shared by {int(fc[e, f])} cells (at most 2 can share a facet): "
+                        f"overlapping or non-manifold cells; bad cells: {_list(np.unique(over[:, 0]))}")
+    if cells.shape[1] > nv:  # quadratic: one midpoint node per vertex edge
+        le = LOCAL_EDGES[simplex_kind(cell_type)]
+        pairs = np.sort(cells[:, le], axis=2).reshape(-1, 2)  # (E * n_edges, 2)
+        mids = cells[:, nv:].reshape(-1)
+        order = np.lexsort((mids, pairs[:, 1], pairs[:, 0]))
+        p, m = pairs[order], mids[order]
+        same_edge = np.all(p[1:] == p[:-1], axis=1)
+        bad = np.nonzero(same_edge & (m[1:] != m[:-1]))[0]
+        if bad.size:
+            k = int(bad[0])
+            raise MeshError(f"edge {p[k].tolist()} has midpoint node {int(m[k])} in one cell and {int(m[k + 1])} in "
+                            f"another: the cells do not conform there (merge the midpoint nodes)")
+
+
 def check_mesh(mesh: Mesh) -> dict:
     """Validate ``mesh``; raise MeshError naming the first offending point, cell or set.
 
     Checks, in order: finite coordinates; cell node indices in range; no cell repeating a node;
     every point referenced by a cell; region cell indices and facet-set node indices in range;
     coordinates and extent within [1e-50, 1e50] (else volumes overflow float64); positive
-    Jacobian at the quadrature points (``element_geometry``) and, for all cells, at the vertices
+    Jacobian at the quadrature points (``element_geometry``), no duplicated cell, no facet of
+    more than two cells and one midpoint node per edge (:func:`_check_topology`) and, for all
+    cells, at the vertices
     (the straight simplex through the vertices must have positive volume, and for
     tri6/tet10 the quadratic Jacobian at each vertex must be positive too). Warns (MeshWarning)
     about nodes at one position that share no cell — a hidden crack; see merge_coincident_nodes.
@@ -156,6 +190,7 @@ def check_mesh(mesh: Mesh) -> dict:
         raise MeshError(f"cell {e} is {kind}: signed vertex volume {vol[e]:.3e} "
                         f"(nodes {cells[e].tolist()}); bad cells: {_list(badv)}")
 
+    _check_topology(cells, mesh.cell_type)
     geo = element_geometry(mesh)  # raises on non-positive det at quadrature points
 
     if mesh.cell_type in ("tri6", "tet10"):

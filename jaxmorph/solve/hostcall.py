@@ -109,11 +109,26 @@ _LOCK = threading.Lock()
 #: once, so a computation in flight ends within one call instead of running on beside an exiting
 #: interpreter
 _STOP = threading.Event()
+_SIGNAL: dict = {"num": None}
+#: threads executing a host call right now: a signal handler must not raise inside one (ctypes
+#: would swallow the exception and hand XLA a broken return value)
+_IN_CALL: set = set()
 
 
-def request_stop() -> None:
-    """Make every host call from now on fail with "interrupted" (a signal arrived)."""
+def request_stop(signum: int | None = None) -> None:
+    """Make every host call from now on fail with "interrupted" (a signal arrived); the one in
+    progress, if any, fails when it returns."""
+    _SIGNAL["num"] = signum if signum is not None else _SIGNAL["num"]
     _STOP.set()
+
+
+def stop_requested() -> int | None:
+    """The signal number given to :func:`request_stop` (0 if none was given), or None."""
+    return (_SIGNAL["num"] or 0) if _STOP.is_set() else None
+
+
+def in_host_call(thread_id: int) -> bool:
+    return thread_id in _IN_CALL
 
 
 def _array(ptr: int) -> np.ndarray:
@@ -157,6 +172,8 @@ def _make_handler(fn: Callable) -> object:
             md.api_version.major, md.api_version.minor = 0, 1
             md.traits = 0
             return None
+        me = threading.get_ident()
+        _IN_CALL.add(me)
         try:
             if frame.stage != _STAGE_EXECUTE:
                 return None
@@ -166,10 +183,14 @@ def _make_handler(fn: Callable) -> object:
             args = [np.array(_array(frame.args.items[i])) for i in range(frame.args.size)]
             rets = [_array(frame.rets.items[i]) for i in range(frame.rets.size)]
             fn(args, rets, _attrs(frame))
+            if _STOP.is_set():  # a signal arrived during this call: the computation stops here
+                return _error(frame, "interrupted: the run was stopped by a signal")
             return None
         except BaseException as exc:  # noqa: BLE001 — every failure goes back to XLA as an error
             text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
             return _error(frame, f"host call failed:\n{text}")
+        finally:
+            _IN_CALL.discard(me)
 
     return _HANDLER(handler)
 
