@@ -35,19 +35,24 @@ def file_kind(mode: int) -> str:
     return "not a regular file"
 
 
+def _regular(path: Path, lead: str, error: type[Exception], absent: str, other: str) -> Path:
+    """``path`` if it is an existing regular file; else ``error(lead + ...)``."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise error(f"{lead}{absent}does not exist") from None
+    except OSError as err:
+        raise error(f"{lead}{absent}cannot be read ({err.strerror or err})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{lead}{other}{file_kind(st.st_mode)}, not a regular file")
+    return path
+
+
 def input_file(path, what: str = "input file", error: type[Exception] = ParameterError) -> Path:
     """``path`` as a Path if it is an existing regular file (``stat`` follows symlinks); else
     ``error`` naming it and what it is."""
     p = Path(path)
-    try:
-        st = os.stat(p)
-    except FileNotFoundError:
-        raise error(f"{what} {p}: does not exist") from None
-    except OSError as err:
-        raise error(f"{what} {p}: cannot be read ({err.strerror or err})") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise error(f"{what} {p}: is {file_kind(st.st_mode)}, not a regular file")
-    return p
+    return _regular(p, f"{what} {p}: ", error, "", "is ")
 
 
 def referenced_file(base, ref: str, what: str, error: type[Exception] = ParameterError,
@@ -75,15 +80,7 @@ def referenced_file(base, ref: str, what: str, error: type[Exception] = Paramete
         raise error(f"{head}: {what} names {ref!r}, which resolves to {target}, outside its folder {folder} "
                     f"(a symbolic link out)") from None
     path = base.parent / pure
-    try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise error(f"{head}: {what} refers to {path}, which does not exist") from None
-    except OSError as err:
-        raise error(f"{head}: {what} refers to {path}, which cannot be read ({err.strerror or err})") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise error(f"{head}: {what} refers to {path}, which is {file_kind(st.st_mode)}, not a regular file")
-    return path
+    return _regular(path, f"{head}: {what} refers to {path}, ", error, "which ", "which is ")
 
 
 def require_bytes(path, nbytes: int, what: str, error: type[Exception] = ParameterError, offset: int = 0) -> None:
