@@ -52,9 +52,14 @@ def _model_options(args) -> dict:
 
 
 def _assignments(texts, what: str) -> dict:
+    """NAME=VALUE pairs of the option ``what`` (--set, --start, --at); an error names the option."""
+    from jaxmorph.errors import ParameterError
     from jaxmorph.model import parse_assignments
 
-    return parse_assignments(texts) if texts else {}
+    try:
+        return parse_assignments(texts) if texts else {}
+    except ParameterError as exc:
+        raise ParameterError(f"{what}: {exc}") from None
 
 
 def _model(args):

@@ -10,7 +10,7 @@ from jaxmorph.cli_args import start_run
 
 
 def cmd_solve(args) -> int:
-    from jaxmorph.errors import ConvergenceError
+    from jaxmorph.errors import ConvergenceError, ParameterError
     from jaxmorph.fields import solution_fields, vtu_cell_data
     from jaxmorph.io import atomic_write_json, environment, prepare_output_dir, write_solution
     from jaxmorph.model import RegionalSolid, parse_assignments
@@ -18,7 +18,10 @@ def cmd_solve(args) -> int:
     from jaxmorph.solve import solve
     from jaxmorph.study import step_reporter
 
-    values = parse_assignments(args.set) if args.set else {}
+    try:
+        values = parse_assignments(args.set) if args.set else {}
+    except ParameterError as exc:
+        raise ParameterError(f"--set: {exc}") from None
     out = prepare_output_dir(args.out, "--out")
     model = build(args.model, **({"resolution": args.resolution} if args.resolution else {}))
     theta = model.complete(values)
