@@ -2,7 +2,8 @@
 
 1. Recovery: the outer surface of the forward model at λ* = (1/1.2, 1, 1.2) on the LEFT side,
    computed on a FINER mesh (``--target-resolution``), is the target point cloud; the fit starts
-   from λ = (1, 1, 1) on the coarse mesh (Gauss–Newton on Chamfer residuals).
+   from λ = (1, 1, 1) on the coarse mesh (Gauss–Newton on the point-to-surface distance; the shape
+   distances compared in bench_shape.py).
 2. Width ratios: target endoderm and mesoderm L/R ratios 0.7 and 0.9, three free stretch ratios
    (two data): the fit must reproduce both to 1e-3 and report the undetermined direction.
 

@@ -174,6 +174,25 @@ def main():
         parts.append("### Fits (3D stomach, Gauss–Newton)\n\n" + table(
             ["fit", "fit DOFs", "target DOFs", "fitted (λR, λh, λz)", "true", "max rel. error (ratios: abs.)",
              "solver calls", "seconds"], rows) + "\n\n" + env_line(d))
+    d = load("shape.json")
+    if d and d.get("rows"):
+        lt = d["lambda_true"]
+        rows = [[r["case"], r["points"], ", ".join(f"{r['lambda_fit'][n]:.4f}" for n in lt),
+                 ", ".join(f"{100 * r['rel_error'][n]:+.2f}" for n in lt), "yes" if r["converged"] else "NO",
+                 r["stop"], r["solver_calls"], r["seconds"], r["target_to_model_rms"],
+                 f"{r['transform']['rotation_degrees']:.2f}°" if r.get("transform") else "–",
+                 f"{r['load_average'][0]:.1f}"] for r in d["rows"]]
+        spread = d.get("density_spread")
+        note = ("\n\nThe first row's seconds include compiling the model's programs; each later row compiles only "
+                "its target's small distance program."
+                + ("" if not spread else " Spread of λ/λ* over the three densities: "
+                   + ", ".join(f"{n} {100 * v:.3f} %" for n, v in spread.items()) + "."))
+        parts.append(f"### Shape targets (coarse 3D stomach; target made on the {d['target_resolution']} mesh, "
+                     f"{d['target']['dofs']:,} DOFs, at λ* = ({', '.join(f'{v:g}' for v in lt.values())}); "
+                     f"`bench_shape.py`)\n\n" + table(
+            ["target and distance", "points", "fitted (λR, λh, λz)", "error %", "converged", "stop", "solves",
+             "seconds", "RMS target → model", "fitted rotation (applied 4°)", "load"], rows) + note + "\n\n"
+            + env_line(d))
     d = load("stomach.json")
     if d and "convergence" in d:
         c = d["convergence"]

@@ -87,7 +87,7 @@ def cmd_fit(args) -> int:  # noqa: C901
     from jaxmorph.inverse.fit import default_params, fit
     from jaxmorph.inverse.params import parameter_vector
     from jaxmorph.model import check_known, parse_names
-    from jaxmorph.inverse.targets import load_target, shape_summary, target_table
+    from jaxmorph.inverse.targets import load_target, target_table
     from jaxmorph.errors import ParameterError
     from jaxmorph.io import atomic_write_json, environment
 
@@ -101,7 +101,7 @@ def cmd_fit(args) -> int:  # noqa: C901
     _check_model_args(args)
     # the target is read and checked before the (slow) model is built
     dim = {"stomach3d": 3, "bilayer2d": 2, "stomach2d": 2}.get(str(args.model))
-    kind, target, note = load_target(Path(args.target), dim=dim)
+    kind, target, note = load_target(Path(args.target), dim=dim, voxel_size=args.voxel_size)
     out = _check_out(args)
     model = _model(args)
     names = check_known(model, parse_names(args.params)) if args.params else default_params(model)
@@ -115,21 +115,36 @@ def cmd_fit(args) -> int:  # noqa: C901
                           values=start)
     base = {n: model.value(n, start) for n in pv.free}
     pv.z_from(base)  # a start outside the bounds is refused here
-    if kind == "shape" and model.surface_nodes is None:
-        raise ParameterError(f"fit: a shape target needs a model with an outer surface; --model {args.model} has none")
+    shape_opts = dict(distance=args.distance, align=args.align, sigma=args.sigma, mirror=args.mirror,
+                      subdivision=args.subdivision)
+    if kind == "shape":
+        from jaxmorph.inverse.shape import shape_residual
+
+        residual = shape_residual(model, target, **shape_opts)  # checks the model, σ and distance
+        n_coords = pv.size + residual.n_extra
+        if args.distance != "varifold" and len(target.points) < n_coords:
+            raise ParameterError(f"fit: the shape target has {len(target.points)} points, fewer than the {n_coords} "
+                                 f"coordinates fitted ({', '.join(pv.labels + residual.extra_labels)})")
+    else:
+        for opt, v in (("--align", args.align != "none"), ("--sigma", args.sigma is not None),
+                       ("--distance", args.distance != "surface"), ("--voxel-size", args.voxel_size is not None)):
+            if v:
+                raise ParameterError(f"fit: {opt} applies to shape targets; {args.target} holds metric targets")
+        residual = target
     start_run(args)
     print(f"[fit] target: {note}")
     print(f"[fit] model {args.model}: fitting {', '.join(names)}" + (f" from {start}" if start else ""))
-    if kind == "metrics":
-        residual = target
-    else:
-        print(f"[fit] model surface: {len(model.surface_nodes)} nodes")
+    if kind == "shape":
+        mirrored = (f", mirrored across {len(residual.planes)} symmetry plane(s) for the distance"
+                    if residual.planes else "")
+        print(f"[fit] model surface: {residual.n_nodes} nodes, {residual.surface.n_simplices} flat "
+              f"{'triangles' if residual.dim == 3 else 'segments'} (quadratic facets cut {residual.surface.k}× per "
+              f"edge){mirrored}; distance {args.distance}, pose {args.align}, σ "
+              + (f"{args.sigma:g}" if args.sigma is not None else "estimated from the residuals"))
         if "whole boundary" in note:
-            print(f"[fit] WARNING: the target is every boundary node of {Path(args.target).name}, the model "
-                  f"is compared by its surface nodes only: boundary parts the model's surface lacks (an inner "
-                  f"wall, cut or symmetry planes) bias the fit; give the outer surface as a point cloud or a "
-                  f"mesh file with an 'outer' facet set")
-        residual = np.asarray(target)
+            print(f"[fit] WARNING: the target is the whole boundary of {Path(args.target).name}: boundary parts the "
+                  f"model's outer surface lacks (an inner wall, cut or symmetry planes) bias the fit; give the outer "
+                  f"surface as a surface mesh, a point cloud or a mesh file with an 'outer' facet set")
     starts = [dict(start)]
     rng = np.random.default_rng(0)
     for _ in range(args.starts - 1):
@@ -139,11 +154,14 @@ def cmd_fit(args) -> int:  # noqa: C901
     rep = fit(model, residual, names, start=start, initial=starts, method=args.method, max_steps=args.max_steps,
               lr=lr, volume_conserving=args.volume_conserving, bounds=tuple(args.bounds) if args.bounds else None)
     rep.pop("equilibrium", None)
+    fields = rep.pop("shape_fields", None)
     rep["wall_seconds"] = time.perf_counter() - t0
     rep.update(target=str(args.target), target_kind=kind, target_note=note, model=str(args.model),
                model_values={k: np.asarray(v).tolist() for k, v in model.parameters.items()},
                environment=environment())
     atomic_write_json(out / "fit.json", rep)
+    if fields is not None:
+        _write_shape_outputs(out, fields, rep, units=getattr(model.setup, "mesh", None) and model.setup.mesh.units)
 
     b, idf = rep["best"], rep["identifiability"]
     steps = len(b["loss_history"]) - 1
@@ -186,12 +204,18 @@ def cmd_fit(args) -> int:  # noqa: C901
         if other:
             print("[fit] other metrics at the fit: " + ", ".join(f"{k} {v:.6g}" for k, v in other.items()))
     else:
-        for line in shape_summary(len(model.surface_nodes), len(target), rep["residuals"]):
-            print(f"[fit] {line}")
-        n_pts = min(len(model.surface_nodes), len(target))
-        print(f"[fit] (shape residuals are closest-point distances / √(number of points), without a measurement "
-              f"sigma: the stds above assume an error of 1 in each such residual; for a per-point distance error "
-              f"e (length units) multiply them by about e/√n, n ≈ {n_pts})")
+        sh = rep["shape"]
+        for what in ("target_to_model", "model_to_target"):
+            d = sh[what]
+            print(f"[fit] distance {what.replace('_', ' ')}: RMS {d['rms']:.4g}, max {d['max']:.4g} over {d['n']} points")
+        if sh.get("transform"):
+            tr = sh["transform"]
+            print(f"[fit] pose (target -> model frame): rotation {tr['rotation_degrees']:.3g}°, translation "
+                  f"{_fmt(tr['translation'])}, scale {tr['scale']:.6g}")
+        if sh["sigma"] is None:
+            print(f"[fit] σ estimated from the residuals: {sh['sigma_estimated']:.3g} (the stds use it; give "
+                  f"--sigma for a known measurement error)")
+        print(f"[fit] written {out / 'fitted_surface.vtu'} and {out / 'target.vtu'} (distance point fields)")
     print(f"[fit] written {out / 'fit.json'}")
     why = {"tol": "the loss reached the solver's noise floor (an exact fit) or --tol",
            "stationary": "no step lowers the loss and Gauss-Newton predicts no decrease (a stationary misfit)", "ftol": "the loss stopped decreasing (the misfit floor: relative "
@@ -207,6 +231,37 @@ def cmd_fit(args) -> int:  # noqa: C901
     print(f"[fit] NOT CONVERGED: stopped on {b['stop']!r} after {steps} step(s): {hint}; the values above "
           f"are the best iterate, not a converged fit")
     return 1
+
+
+def _write_shape_outputs(out: Path, fields: dict, rep: dict, units: str | None = None) -> None:
+    """``fitted_surface.vtu`` (the model's outer surface at the fit, point field
+    ``distance_to_target``), ``target.vtu`` (the target in the model's frame, ``distance_to_model``)
+    and ``shape_fit.png`` (both coloured by distance; skipped without matplotlib)."""
+    import meshio
+
+    from jaxmorph.io.vtu import write_meshio
+
+    pts = np.asarray(fields["surface_points"], float)
+    d = pts.shape[1]
+    ctype = "triangle" if d == 3 else "line"
+    P = pts if d == 3 else np.pad(pts, ((0, 0), (0, 1)))
+    write_meshio(out / "fitted_surface.vtu",
+                 meshio.Mesh(P, [(ctype, np.asarray(fields["surface_cells"]))],
+                             point_data={"distance_to_target": np.asarray(fields["model_to_target"])}))
+    T = np.asarray(fields["target_in_model_frame"], float)
+    TP = T if d == 3 else np.pad(T, ((0, 0), (0, 1)))
+    write_meshio(out / "target.vtu", meshio.Mesh(TP, [("vertex", np.arange(len(T))[:, None])],
+                                                 point_data={"distance_to_model": np.asarray(fields["target_to_model"])}))
+    try:
+        from jaxmorph.plot.figures import shape_fit_figure
+
+        sh = rep["shape"]
+        shape_fit_figure(pts, T, fields["model_to_target"], fields["target_to_model"], out / "shape_fit.png",
+                         units=units or "", title=f"shape fit ({sh['distance']}, pose {sh['align']}): RMS target → "
+                                                  f"model {sh['target_to_model']['rms']:.3g}")
+        print(f"[fit] figure {out / 'shape_fit.png'}")
+    except ImportError as exc:  # matplotlib is an optional extra
+        print(f"[fit] no figure ({exc})")
 
 
 def cmd_sensitivity(args) -> int:
@@ -306,6 +361,20 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def _voxel_size(text: str):
+    import argparse
+    import math
+
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        v = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: one length or three (z,y,x), each a number") from None
+    if len(v) not in (1, 3) or not all(math.isfinite(a) and 0 < a <= 1e9 for a in v):
+        raise argparse.ArgumentTypeError(f"{text!r}: one length or three (z,y,x), each finite and > 0")
+    return v[0] if len(v) == 1 else tuple(v)
+
+
 def register(sub) -> None:
     def common(p):
         p.add_argument("--model", default="stomach3d",
@@ -318,7 +387,9 @@ def register(sub) -> None:
         p.add_argument("--out", required=True)
 
     f = sub.add_parser("fit", help="fit any parameters of a model to width ratios, metrics or a target shape")
-    f.add_argument("--target", required=True, help="width CSV, metric CSV (metric,value,sigma) or a point cloud/mesh")
+    f.add_argument("--target", required=True,
+                   help="width CSV, metric CSV (metric,value,sigma), or a shape: a point cloud (.csv/.txt/.xyz), a "
+                        "surface or volume mesh (a jaxmorph VTU: its deformed outer surface), a 3D mask (.npy/.tif)")
     f.add_argument("--params", default=None,
                    help="names to fit, e.g. left:lR,lh,lz or right:lz,endoderm:E (default the left stretches)")
     f.add_argument("--start", action="append", default=[], metavar="NAME=VALUE",
@@ -330,6 +401,22 @@ def register(sub) -> None:
     f.add_argument("--volume-conserving", action="store_true", help="constrain λR λh λz = 1 in each fitted group")
     f.add_argument("--bounds", type=number_in(0, 1e6), nargs=2, metavar=("LO", "HI"),
                    help="bounds 0 < LO < HI on every fitted positive parameter")
+    f.add_argument("--distance", default="surface", choices=["surface", "varifold", "chamfer"],
+                   help="shape targets: surface (default: target points to the model's curved surface), varifold "
+                        "(a mesh target; kernel distance, no correspondences), chamfer (closest nodes both ways)")
+    f.add_argument("--align", default="none", choices=["none", "rigid", "similarity"],
+                   help="shape targets: fit the target's pose (rotation + translation; similarity: + scale) "
+                        "jointly with the parameters (default none: the target is in the model's frame)")
+    f.add_argument("--sigma", type=number_in(0, 1e9), default=None, metavar="LENGTH",
+                   help="shape targets: per-point measurement error, in the target's length unit (default: "
+                        "estimated from the residuals at the fit)")
+    f.add_argument("--mirror", default="auto", choices=["auto", "on", "off"],
+                   help="shape targets: compare with the model surface mirrored across its symmetry planes: auto "
+                        "(default: the planes the target crosses, e.g. a whole-organ target of a half model), on, off")
+    f.add_argument("--subdivision", type=integer(1, 16), default=None, metavar="K",
+                   help="shape targets: cuts per edge of each quadratic surface facet (default 4: 16 flat triangles)")
+    f.add_argument("--voxel-size", type=_voxel_size, default=None, metavar="S|Z,Y,X",
+                   help="mask targets (.npy / .tif): voxel size in the model's length unit")
     common(f)
     f.set_defaults(func=cmd_fit)
     s = sub.add_parser("sensitivity", help="normalised sensitivities d log metric / d log parameter")

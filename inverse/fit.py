@@ -12,10 +12,8 @@ combination of parameters the data do not determine.
 from __future__ import annotations
 
 import time
-from typing import Callable, Sequence
+from typing import Sequence
 
-import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -23,97 +21,8 @@ import optax
 from jaxmorph.errors import ParameterError
 from jaxmorph.inverse.identifiability import identifiability as _identifiability
 from jaxmorph.inverse.identifiability import parameter_report
-from jaxmorph.inverse.params import ParameterVector, parameter_vector
-
-
-class SolveCounter:
-    """Counts forward equilibrium solves."""
-
-    def __init__(self):
-        self.n = 0
-
-    def tick(self, *_):
-        self.n += 1
-
-
-def metric_residual(model, targets) -> Callable:
-    """``(theta, u) -> weighted metric residuals`` for scalar targets, at the equilibrium ``u``
-    (differentiable in theta through the implicit tangent at u)."""
-    from jaxmorph.inverse.targets import weighted_residuals
-
-    def f(theta, u):
-        return weighted_residuals(model.metrics_at(theta, u), targets)
-
-    return f
-
-
-def shape_residual(model, points) -> Callable:
-    """``(theta, u) -> Chamfer residuals`` of the deformed surface to ``points``."""
-    from jaxmorph.inverse.targets import chamfer_residuals
-    from jaxmorph.solve.implicit import at_equilibrium
-
-    if model.surface_nodes is None:
-        raise ParameterError(f"a shape target needs a model with an outer surface; {type(model).__name__} has none")
-    surf = jnp.asarray(model.surface_nodes)
-    pts = jnp.asarray(points)
-
-    def f(theta, u):
-        x = model.deformed(theta, at_equilibrium(model.problem(theta), u, model.opts))
-        return chamfer_residuals(x[surf], pts)
-
-    return f
-
-
-class WarmResidual:
-    """``z ↦ r(z)`` for an optimiser, each forward solve path-followed from the last accepted
-    equilibrium (the cold continuation is only the fallback inside the solve).
-
-    :meth:`evaluate` solves at z and returns (residuals, u) — residuals NaN where the solve
-    fails, so the optimiser backtracks; :meth:`accept` makes (z, u) the next start;
-    :meth:`jacobian` and :meth:`value_and_grad` differentiate at a known equilibrium (implicit
-    tangents, no new solve).
-    """
-
-    def __init__(self, model, params: ParameterVector, residual_fn: Callable, counter: SolveCounter | None = None):
-        self.model, self.params = model, params
-        self.counter = counter or SolveCounter()
-        self.anchor = None  # (theta, u) of the last accepted equilibrium
-        self._anchor_is_last = False
-
-        # compiled once per (model set-up, residual, parameterisation): a second fit with the same
-        # residual function reuses them
-        cache = model.setup.memo.setdefault("fit_compiled", {})
-        key = (residual_fn, params)
-        if key not in cache:
-            rj = eqx.filter_jit(lambda z, u: residual_fn(params.theta(z), u))
-            cache[key] = (rj, eqx.filter_jit(jax.jacfwd(lambda z, u: residual_fn(params.theta(z), u))),
-                          eqx.filter_jit(jax.value_and_grad(lambda z, u: 0.5 * jnp.sum(residual_fn(params.theta(z), u) ** 2))))
-        self._r, self._jac, self._vg = cache[key]
-
-    def theta(self, z):
-        return self.params.theta(jnp.asarray(z))
-
-    def evaluate(self, z):
-        theta = self.theta(z)
-        # after an accepted evaluation the anchor is the last solve: its factors are held
-        u, status = self.model.solve(theta, self.anchor, fresh=self._anchor_is_last)
-        self._anchor_is_last = False
-        self.counter.tick()
-        if not bool(status.converged):
-            return jnp.full_like(self._r(z, u), jnp.nan), u
-        return self._r(z, u), u
-
-    def accept(self, z, u):
-        # accept() follows the evaluation of z, so the anchor is the last solve only if no other
-        # evaluation came in between (callers accept right after evaluating)
-        self.anchor = (self.theta(z), u)
-        self._anchor_is_last = True
-
-    def jacobian(self, z, u):
-        return self._jac(z, u)
-
-    def value_and_grad(self, z, u):
-        return self._vg(z, u)
+from jaxmorph.inverse.params import parameter_vector
+from jaxmorph.inverse.warm import SolveCounter, WarmResidual, metric_residual  # noqa: F401 (re-exported)
 
 
 def _loss(res) -> float:
@@ -138,11 +47,12 @@ _FAILED_START = "forward solve failed at the start"
 
 
 def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progress=None, max_step=0.15,
-                  ftol=1e-6, xtol=1e-7):
+                  ftol=1e-6, xtol=1e-7, atol=0.0):
     """Levenberg-damped Gauss–Newton on ½‖r(z)‖². Stops at ``loss ≤ tol``, after two accepted
-    steps in a row that lower the loss by less than ``ftol`` (relative) — the misfit's floor, e.g.
-    a mesh mismatch between target and model — or a step shorter than ``xtol`` (in z, log λ), or
-    when no damping gives a decrease. Returns (z, loss, reason)."""
+    steps in a row that lower the loss by less than ``ftol`` (relative) or ``atol`` (absolute: the
+    loss's noise, e.g. 1e-3 of one χ² unit for residuals scaled by a measurement error) — the
+    misfit's floor, e.g. a mesh mismatch between target and model, or noise — or a step shorter
+    than ``xtol`` (in z, log λ), or when no damping gives a decrease. Returns (z, loss, reason)."""
     first = _start(w, z0, history)
     if first is None:
         return jnp.asarray(z0), np.inf, _FAILED_START
@@ -172,7 +82,7 @@ def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progre
             rn, un = w.evaluate(zn)
             ln = _loss(rn)
             if ln < loss:
-                flat = flat + 1 if loss - ln <= ftol * loss else 0
+                flat = flat + 1 if loss - ln <= max(ftol * loss, atol) else 0
                 z, res, u, loss, mu = zn, rn, un, ln, max(mu / 3, 1e-9)
                 w.accept(z, u)
                 accepted = True
@@ -186,7 +96,8 @@ def _gauss_newton(w: WarmResidual, z0, max_steps, tol, history, mu0=1e-2, progre
             # predicts a negligible decrease (the misfit floor of a target the model cannot meet)
             # — or at the noise floor (within 100x of tol: the forward solve's own accuracy)
             pred = 0.5 * float(g @ np.linalg.lstsq(A, g, rcond=None)[0])
-            reason = "stationary" if pred <= 1e-10 * loss else "tol" if loss <= 100 * tol else "no decrease"
+            reason = ("stationary" if pred <= max(1e-10 * loss, atol) else "tol" if loss <= 100 * tol
+                      else "no decrease")
             break
         if np.linalg.norm(step) < xtol:
             reason = "xtol"
@@ -237,8 +148,9 @@ def _optax(w: WarmResidual, z0, method, max_steps, tol, history, lr, gtol=1e-10,
             if dn > 0.1:
                 d = d * (0.1 / dn)
             slope = float(jnp.dot(g, d))
-            if not slope < 0:
-                d, slope = -g, -float(jnp.dot(g, g))
+            if not slope < 0:  # not a descent direction: the gradient's, capped alike
+                d = -g * min(1.0, 0.1 / max(float(jnp.linalg.norm(g)), 1e-300))
+                slope = float(jnp.dot(g, d))
             a = 1.0
             for _ in range(20):
                 zn = z + a * d
@@ -277,14 +189,17 @@ def noise_floor(targets) -> float:
     return 0.5 * float(sum((MEASURE_ACCURACY * max(abs(t.value), 1e-3) / t.sigma) ** 2 for t in targets))
 
 
-def _as_residual(model, target):
-    """(residual function, noise floor) of a target: metric Targets, a point cloud (M, d) or a
-    function ``(theta, u) -> residuals``. The function is kept with the model's set-up, so that a
-    second fit to the same target reuses its compiled residual, Jacobian and gradient programs."""
-    import hashlib
-
+def _as_residual(model, target, shape_options: dict | None = None):
+    """(residual function, noise floor) of a target: metric Targets, a shape
+    (:class:`~jaxmorph.inverse.shape.ShapeData`, or a point cloud (M, d)), a
+    :class:`~jaxmorph.inverse.shape.ShapeResidual` or a function ``(theta, u) -> residuals``. The
+    function is kept with the model's set-up, so that a second fit to the same target reuses its
+    compiled residual, Jacobian and gradient programs."""
+    from jaxmorph.inverse.shape import ShapeData, ShapeResidual, shape_data, shape_residual
     from jaxmorph.inverse.targets import Target
 
+    if isinstance(target, ShapeResidual):
+        return target, target.floor
     if callable(target):
         return target, 0.0
     memo = model.setup.memo.setdefault("residuals", {})
@@ -295,14 +210,14 @@ def _as_residual(model, target):
         if key not in memo:
             memo[key] = metric_residual(model, list(target))
         return memo[key], noise_floor(target)
-    pts = np.ascontiguousarray(np.asarray(target, dtype=float))
-    if pts.ndim == 2 and pts.shape[0] > 0:
-        scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
-        key = ("shape", pts.shape, hashlib.sha1(pts.tobytes()).hexdigest(), defaults)
-        if key not in memo:
-            memo[key] = shape_residual(model, pts)
-        return memo[key], 0.5 * (MEASURE_ACCURACY * scale) ** 2
-    raise ParameterError("target must be a list of metric Targets, a point cloud (M, dim) or a residual function")
+    if not isinstance(target, ShapeData):
+        pts = np.asarray(target, dtype=float) if not isinstance(target, (str, bytes)) else None
+        if pts is None or pts.ndim != 2:
+            raise ParameterError("target must be a list of metric Targets, a shape (ShapeData or a point cloud "
+                                 "(M, dim)) or a residual function")
+        target = shape_data(pts)
+    res = shape_residual(model, target, **(shape_options or {}))
+    return res, res.floor
 
 
 def default_params(model) -> list[str]:
@@ -313,37 +228,102 @@ def default_params(model) -> list[str]:
     return [n for n, v in model.parameters.items() if np.ndim(v) == 0]
 
 
+def _align_extras(w: WarmResidual, z0, residual, progress=None, steps: int = 40):
+    """The start of the extra coordinates (a shape target's pose) fitted with the model's
+    parameters held at their start: one solve, then damped Gauss–Newton over the pose alone (no
+    further solve), from the identity and from the centroid-matched translation, the better kept.
+    Returns z0 with its pose part replaced (the solve is the fit's warm start)."""
+    n = w.n
+    z0 = np.asarray(z0, dtype=float)
+    res, u = w.evaluate(jnp.asarray(z0))
+    if not np.all(np.isfinite(np.asarray(res))):
+        return z0
+    w.accept(jnp.asarray(z0), u)
+    starts = [z0.copy()]
+    if hasattr(residual, "translation_start"):
+        zt = z0.copy()
+        zt[n:] = residual.translation_start(w.theta(z0), u)
+        starts.append(zt)
+    best = None
+    for z in starts:
+        loss = _loss(w.residual_at(z, u))
+        mu = 1e-3
+        for _ in range(steps):
+            r = np.asarray(w.residual_at(z, u))
+            J = np.asarray(w.jacobian_extra(z, u))
+            g, A = J.T @ r, J.T @ J
+            D = np.full(A.shape[0], np.trace(A) / max(A.shape[0], 1) + 1e-300)
+            done = True
+            for _ in range(10):
+                zn = z.copy()
+                zn[n:] = z[n:] - np.linalg.solve(A + mu * np.diag(D), g)
+                ln = _loss(w.residual_at(zn, u))
+                if ln < loss:
+                    done = (loss - ln) <= 1e-9 * loss
+                    z, loss, mu = zn, ln, max(mu / 3, 1e-9)
+                    break
+                mu *= 4
+            if done:
+                break
+        if best is None or loss < best[1]:
+            best = (z, loss)
+    if progress:
+        progress(f"[fit] pose aligned at the start values: loss {best[1]:.4g}")
+    return best[0]
+
+
 def fit(model, target, params=None, start: dict | None = None, initial: Sequence[dict] | None = None,
         method: str = "gauss-newton", max_steps: int = 50, tol: float = 0.0, lr: float = 0.02,
         progress=print, ftol: float = 1e-6, volume_conserving: bool = False, bounds=None,
-        arrays: dict | None = None) -> dict:
+        arrays: dict | None = None, shape: dict | None = None) -> dict:
     """Fit the named parameters of ``model`` minimising ½‖r‖² at the equilibrium.
 
     Args:
         model: a :class:`jaxmorph.model.Model`; parameters not named keep its values.
-        target: metric :class:`~jaxmorph.inverse.targets.Target` s, a point cloud (M, dim) of the
-            outer surface (Chamfer distance) or a function ``(theta, u) -> residuals``.
+        target: metric :class:`~jaxmorph.inverse.targets.Target` s, a shape target
+            (:class:`~jaxmorph.inverse.shape.ShapeData` or a point cloud (M, dim) of the outer
+            surface), a :class:`~jaxmorph.inverse.shape.ShapeResidual` or a function
+            ``(theta, u) -> residuals``.
         params: names (``"left:lR,lh,lz"``, ``["right:lz"]``; default :func:`default_params`).
         start: name → initial value (default the model's values); ``initial``: several such dicts
             (multi-start, the best kept).
         method: ``gauss-newton`` (Levenberg-damped; Jacobians by forward-mode implicit derivatives),
             ``lbfgs`` or ``adam`` (adjoint gradients); each forward solve warm-started from the last
-            accepted iterate.
+            accepted iterate. A varifold distance (one scalar residual) is fitted by ``lbfgs``.
         tol: stop when the loss is below ``max(tol, the noise floor)`` (the measures' solver
             accuracy, :data:`MEASURE_ACCURACY`): an exact fit is converged.
         ftol: Gauss–Newton stops after two steps in a row that lower the loss by less than this
-            fraction (the misfit floor).
+            fraction (the misfit floor), or by less than the target's resolution (a shape target
+            with a measurement error: 1e-3 χ² units).
         volume_conserving, bounds, arrays: see :func:`~jaxmorph.inverse.params.parameter_vector`.
+        shape: options of a shape target (:class:`~jaxmorph.inverse.shape.ShapeResidual`):
+            ``distance`` (surface | varifold | chamfer), ``align`` (none | rigid | similarity),
+            ``sigma`` (length), ``mirror``, ``subdivision``, ``kernel_width``.
 
     Returns a report: ``parameters`` (name → ``{value, std, determined}``, ``std`` None where the
     data do not determine it), ``converged``, the best start and every start's summary, the
-    metrics at the fit, residuals and the Gauss–Newton identifiability analysis.
+    metrics at the fit, residuals and the Gauss–Newton identifiability analysis; for a shape
+    target ``shape``: the distance, σ (given or estimated), the fitted ``transform`` and the RMS
+    and largest distances both ways.
     """
+    from jaxmorph.inverse.shape import ShapeResidual, transform_report
+
     if method not in ("gauss-newton", "adam", "lbfgs"):
         raise ParameterError(f"unknown method {method!r}; use gauss-newton, adam or lbfgs")
     pv = parameter_vector(model, params if params is not None else default_params(model), volume_conserving,
                           bounds, arrays, values=start)
-    residual_fn, floor = _as_residual(model, target)
+    residual_fn, floor = _as_residual(model, target, shape)
+    is_shape = isinstance(residual_fn, ShapeResidual)
+    if is_shape and residual_fn.distance == "varifold" and method == "gauss-newton":
+        method = "lbfgs"  # one scalar residual: Gauss-Newton would be gradient descent
+        if progress:
+            progress("[fit] varifold distance (one scalar): fitted by L-BFGS")
+    n_extra = int(getattr(residual_fn, "n_extra", 0))
+    if is_shape and residual_fn.distance != "varifold" and len(residual_fn.data.points) < pv.size + n_extra:
+        raise ParameterError(f"the shape target has {len(residual_fn.data.points)} points, fewer than the "
+                             f"{pv.size + n_extra} coordinates fitted ({', '.join(pv.labels + residual_fn.extra_labels)})")
+    extra0 = np.asarray(getattr(residual_fn, "extra_start", np.zeros(0)), dtype=float)
+    atol = float(getattr(residual_fn, "resolution", None) or 0.0)
     tol = max(float(tol), floor)
     starts = list(initial) if initial else [dict(start or {})]
     counter = SolveCounter()
@@ -351,16 +331,20 @@ def fit(model, target, params=None, start: dict | None = None, initial: Sequence
     runs = []
     for k, st in enumerate(starts):
         w.anchor = None  # each start begins cold
-        z0 = pv.z_from({n: model.value(n, {**(start or {}), **st}) for n in pv.free})
+        z0 = np.concatenate([np.asarray(pv.z_from({n: model.value(n, {**(start or {}), **st}) for n in pv.free})),
+                             extra0])
         hist: list[float] = []
         n0 = counter.n
         t0 = time.perf_counter()
+        if n_extra:
+            z0 = _align_extras(w, z0, residual_fn, progress)
+        z0 = jnp.asarray(z0)
         if method == "gauss-newton":
-            z, loss, stop = _gauss_newton(w, z0, max_steps, tol, hist, progress=progress, ftol=ftol)
+            z, loss, stop = _gauss_newton(w, z0, max_steps, tol, hist, progress=progress, ftol=ftol, atol=atol)
         else:
             z, loss, stop = _optax(w, z0, method, max_steps, tol, hist, lr, progress=progress)
         sec = time.perf_counter() - t0
-        vals = {n: np.asarray(v).tolist() for n, v in pv.theta(z).items()}
+        vals = {n: np.asarray(v).tolist() for n, v in w.theta(z).items()}
         runs.append(dict(start={n: np.asarray(v).tolist() for n, v in st.items()}, z=np.asarray(z).tolist(),
                          values=vals, loss=loss, loss_history=hist, solver_calls=counter.n - n0, seconds=sec,
                          stop=stop, converged=stop in CONVERGED_STOPS))
@@ -371,12 +355,42 @@ def fit(model, target, params=None, start: dict | None = None, initial: Sequence
     z = jnp.asarray(best["z"])
     w.anchor = None
     res, u = w.evaluate(z)
-    J = np.asarray(w.jacobian(z, u))
+    J = np.asarray(w.jacobian(z, u)).reshape(np.size(res), -1)
     theta = w.theta(z)
     final_metrics = {k: float(v) for k, v in model.metrics_at(theta, u).items()}
-    idf = _identifiability(J, pv.labels)
-    return dict(method=method, params=list(pv.names), labels=pv.labels, best=best, runs=runs,
-                parameters=parameter_report(pv, z, idf), metrics=final_metrics, residuals=np.asarray(res).tolist(),
-                identifiability=idf, noise_floor=floor, total_solver_calls=counter.n,
-                total_seconds=sum(d["seconds"] for d in runs), converged=bool(best["converged"]),
-                equilibrium=np.asarray(u))
+    labels = list(pv.labels) + list(getattr(residual_fn, "extra_labels", []))
+    shape_rep = None
+    if is_shape:
+        sig_hat = residual_fn.sigma_estimate(res, len(labels))
+        if residual_fn.estimate_sigma and sig_hat:
+            J = J * (residual_fn.sigma / sig_hat)  # residuals in units of the estimated σ
+        shape_rep = dict(distance=residual_fn.distance, align=residual_fn.align, n_target_points=len(residual_fn.data.points),
+                         target_is_mesh=residual_fn.data.simplices is not None,
+                         model_surface=dict(nodes=residual_fn.n_nodes, simplices=residual_fn.surface.n_simplices,
+                                            subdivision=residual_fn.surface.k,
+                                            mirrored_across=[dict(origin=list(o), normal=list(nr))
+                                                             for o, nr in residual_fn.planes]),
+                         sigma=residual_fn.sigma if residual_fn.sigma_given else None, sigma_estimated=sig_hat)
+    idf = _identifiability(J, labels)
+    n = pv.size
+    sub = dict(idf)
+    if n_extra and idf.get("covariance_log_lambda") is not None:
+        sub["covariance_log_lambda"] = np.asarray(idf["covariance_log_lambda"])[:n, :n].tolist()
+        sub["determined"] = list(idf["determined"])[:n]
+    report = dict(method=method, params=list(pv.names), labels=labels, best=best, runs=runs,
+                  parameters=parameter_report(pv, z[:n], sub), metrics=final_metrics,
+                  residuals=np.asarray(res).tolist(), identifiability=idf, noise_floor=floor,
+                  total_solver_calls=counter.n, total_seconds=sum(d["seconds"] for d in runs),
+                  converged=bool(best["converged"]), equilibrium=np.asarray(u))
+    if is_shape:
+        std = None
+        if n_extra and idf.get("std_log_lambda") is not None:
+            std = [sd if det else None for sd, det in zip(idf["std_log_lambda"][n:], idf["determined"][n:])]
+        if n_extra:
+            shape_rep["transform"] = transform_report(z[n:], residual_fn.dim, residual_fn.align, residual_fn.center, std,
+                                                      residual_fn.pose_length)
+        d = residual_fn.distances(theta, u, z[n:])
+        shape_rep.update(d.pop("summary"))
+        report["shape"] = shape_rep
+        report["shape_fields"] = d  # arrays for the VTU and the figure (not JSON)
+    return report

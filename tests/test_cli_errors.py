@@ -165,6 +165,17 @@ REFUSED = [
     (FIT + ["--method", "newton"], ["--method", "newton"]),
     (FIT[:-1] + ["{file}"], ["--out", "{file}"]),
     (FIT + ["--model", "stomach3d", "--resolution", "x"], ["resolution", "'x'"]),
+    # fit: the shape target's options
+    (FIT + ["--align", "rigid"], ["--align", "shape targets"]),
+    (FIT + ["--sigma", "0.1"], ["--sigma", "shape targets"]),
+    (FIT + ["--align", "affine"], ["--align", "affine"]),
+    (FIT + ["--distance", "hausdorff"], ["--distance", "hausdorff"]),
+    (FIT + ["--sigma", "0"], ["--sigma", "'0'"]),
+    (FIT + ["--sigma", "nan"], ["--sigma", "nan"]),
+    (FIT + ["--voxel-size", "0"], ["--voxel-size", "'0'"]),
+    (FIT + ["--voxel-size", "1,2"], ["--voxel-size", "'1,2'"]),
+    (FIT + ["--subdivision", "0"], ["--subdivision"]),
+    (FIT + ["--mirror", "both"], ["--mirror", "both"]),
     # sweep
     (SWEEP + ["--grid", "lr=1:2"], ["grid axis", "'lr=1:2'", "START:STOP:N"]),
     (SWEEP + ["--grid", "foo=1:2:3"], ["unknown parameter", "'foo'"]),

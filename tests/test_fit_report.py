@@ -11,7 +11,7 @@ import pytest
 import jaxmorph  # noqa: F401
 import jaxmorph.inverse.cli
 from jaxmorph.inverse.fit import _identifiability
-from jaxmorph.inverse.targets import load_target, read_points, read_targets, read_width_ratios, shape_summary
+from jaxmorph.inverse.targets import load_target, read_points, read_targets, read_width_ratios
 from jaxmorph.cli import main
 from jaxmorph.errors import ParameterError
 from jaxmorph.io import write_solution
@@ -95,11 +95,13 @@ def test_width_csv_bad_value_and_missing_column(tmp_path):
 
 # -- point clouds --------------------------------------------------------------------------
 def test_points_csv_with_xyz_header_is_accepted(tmp_path):
-    p = _write(tmp_path, "p.csv", "x,y,z\n0,0,0\n1,0.5,0\n1,1,2.5\n")
-    kind, pts, _ = load_target(p, dim=3)
-    assert kind == "shape"
-    np.testing.assert_array_equal(pts, [[0, 0, 0], [1, 0.5, 0], [1, 1, 2.5]])
-    np.testing.assert_array_equal(read_points(_write(tmp_path, "q.csv", "0,0,0\n1,2,3\n")), [[0, 0, 0], [1, 2, 3]])
+    p = _write(tmp_path, "p.csv", "x,y,z\n0,0,0\n1,0.5,0\n1,1,2.5\n0,1,1\n")
+    kind, data, _ = load_target(p, dim=3)
+    assert kind == "shape" and data.simplices is None
+    np.testing.assert_array_equal(data.points, [[0, 0, 0], [1, 0.5, 0], [1, 1, 2.5], [0, 1, 1]])
+    np.testing.assert_array_equal(data.weights, np.ones(4))  # a point cloud: equal weights
+    np.testing.assert_array_equal(read_points(_write(tmp_path, "q.csv", "0,0,0\n1,2,3\n0,1,0\n1,0,1\n")),
+                                  [[0, 0, 0], [1, 2, 3], [0, 1, 0], [1, 0, 1]])
 
 
 def test_points_with_nan_or_too_few_columns_are_refused(tmp_path):
@@ -110,11 +112,11 @@ def test_points_with_nan_or_too_few_columns_are_refused(tmp_path):
     p = _write(tmp_path, "p.xyz", "0 0 0\n1 1 inf\n")
     with pytest.raises(ParameterError, match="non-finite"):
         read_points(p)
-    p = _write(tmp_path, "p2.csv", "x,y\n0,0\n1,1\n")
+    p = _write(tmp_path, "p2.csv", "x,y\n0,0\n1,1\n0,1\n")
     with pytest.raises(ParameterError, match="need at least 3") as e:
         read_points(p, dim=3)
     assert str(p) in str(e.value)
-    assert read_points(p, dim=2).shape == (2, 2)
+    assert read_points(p, dim=2).shape == (3, 2)
     p = _write(tmp_path, "p3.csv", "x\n0\n1\n")
     with pytest.raises(ParameterError, match="need at least 2"):
         read_points(p, dim=2)
@@ -145,7 +147,9 @@ def test_vtu_with_displacement_gives_deformed_boundary_nodes(tmp_path, make):
 
 def test_vtu_with_outer_facet_set_uses_only_outer(tmp_path):
     m = box(2, 2, 2, cell_type="tet4")
-    mesh = Mesh(m.points, m.cells, m.cell_type, {}, {"outer": m.facets["xmax"], "inner": m.facets["xmin"]})
+    # two faces of the box (one alone would be a flat target, refused)
+    outer_facets = np.concatenate([m.facets["xmax"], m.facets["ymax"]])
+    mesh = Mesh(m.points, m.cells, m.cell_type, {}, {"outer": outer_facets, "inner": m.facets["xmin"]})
     write_mesh(tmp_path / "m.vtu", mesh)
     mm = meshio.read(tmp_path / "m.vtu")
     u = np.zeros((len(mm.points), 3))
@@ -153,7 +157,7 @@ def test_vtu_with_outer_facet_set_uses_only_outer(tmp_path):
     mm.point_data["displacement"] = u
     mm.write(tmp_path / "sol.vtu")
     pts = read_points(tmp_path / "sol.vtu", dim=3)
-    outer = np.unique(np.asarray(m.facets["xmax"]))
+    outer = np.unique(outer_facets)
     assert pts.shape == (len(outer), 3)
     np.testing.assert_allclose(np.sort(pts, axis=0), np.sort(np.asarray(m.points)[outer] + [0, 0, 0.3], axis=0))
 
@@ -164,22 +168,14 @@ def test_volume_mesh_without_displacement_is_refused(tmp_path):
         with pytest.raises(ParameterError, match="reference configuration") as e:
             load_target(path)
         assert str(path) in str(e.value) and "deformed surface or point cloud" in str(e.value)
-    # a triangulated SURFACE in 3D (not a volume) is a valid target as it is
-    tri = meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 1.0]]), [("triangle", np.array([[0, 1, 2]]))])
+    # a triangulated SURFACE in 3D (not a volume) is a valid target as it is: a tetrahedron's faces
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    tri = meshio.Mesh(P, [("triangle", np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]))])
     tri.write(tmp_path / "surf.vtu")
-    assert read_points(tmp_path / "surf.vtu", dim=3).shape == (3, 3)
+    data = load_target(tmp_path / "surf.vtu", dim=3)[1]
+    assert data.points.shape == (4, 3) and data.simplices.shape == (4, 3, 3)
 
 
-def test_shape_summary_distances():
-    n_model, n_target = 4, 9
-    d_model, d_target = np.full(n_model, 0.2), np.full(n_target, 0.3)  # closest-point distances
-    res = np.concatenate([d_model / np.sqrt(n_model), d_target / np.sqrt(n_target)])
-    lines = shape_summary(n_model, n_target, res)
-    assert "9 points" in lines[0] and "RMS distance 0.2," in lines[1] and "max 0.2" in lines[1]
-    assert "RMS distance 0.3," in lines[2]
-
-
-# -- identifiability: exact answers on constructed Jacobians -----------------------------------
 def test_identifiability_weak_and_undetermined_from_diagonal():
     r = _identifiability(np.diag([100.0, 1.0, 1e-14]), NAMES)
     np.testing.assert_allclose(r["std_log_lambda"], [0.01, 1.0, 0.0], rtol=1e-12, atol=1e-15)
@@ -227,7 +223,8 @@ def test_identifiability_reports_a_large_std_as_weak_and_never_drops_all_stds():
 def _fit_args(tmp_path, target, **kw):
     a = dict(target=str(target), params="lower:lR,lh", method="gauss-newton", starts=1, max_steps=40, lr=0.02,
              volume_conserving=False, bounds=None, model="bilayer2d", resolution=None, scenario=None, set=[],
-             start=[], out=str(tmp_path / "o"))
+             start=[], out=str(tmp_path / "o"), distance="surface", align="none", sigma=None, mirror="auto",
+             subdivision=None, voxel_size=None)
     a.update(kw)
     return Namespace(**a)
 

@@ -19,7 +19,8 @@ from jaxmorph.inverse.params import parameter_vector
 from jaxmorph.models import bilayer2d
 from jaxmorph.inverse.sensitivity import sensitivity_matrix
 from jaxmorph.inverse.sweep import parse_grid, read_results, run_sweep
-from jaxmorph.inverse.targets import Target, chamfer, read_width_ratios
+from jaxmorph.inverse.shape import chamfer
+from jaxmorph.inverse.targets import Target, read_width_ratios
 from jaxmorph.errors import ParameterError
 
 ROOT = Path(__file__).resolve().parents[1]

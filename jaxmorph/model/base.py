@@ -52,7 +52,7 @@ class Setup:
 class Model(eqx.Module):
     """Abstract forward model. Subclasses (final) implement :attr:`names`, :meth:`problem` and
     :meth:`measures`, and may fill the hooks :meth:`field_size`, :attr:`default_group`,
-    :attr:`surface_nodes`.
+    :attr:`surface_facets`, :attr:`symmetry_planes`.
 
     Attributes:
         values: the defaults, name → array (``()`` for a scalar, ``(n,)`` for one value per cell
@@ -91,9 +91,22 @@ class Model(eqx.Module):
         return None
 
     @property
-    def surface_nodes(self):
-        """Node indices of the outer surface a shape target is compared with (None: none)."""
+    def surface_facets(self):
+        """``(facets (F, n_facet_nodes), facet type)`` of the outer surface a shape target is
+        compared with (None: the model has none)."""
         return None
+
+    @property
+    def symmetry_planes(self) -> tuple:
+        """``((origin (d,), normal (d,)), ...)``: the planes the model is cut along by symmetry; a
+        shape target of the whole organ is compared with the surface mirrored across them."""
+        return ()
+
+    @property
+    def surface_nodes(self):
+        """Node indices of the outer surface (:attr:`surface_facets`; None: none)."""
+        sf = self.surface_facets
+        return None if sf is None else np.unique(np.asarray(sf[0]))
 
     def _implied(self, name: str, theta: Mapping):
         """The value an override ``name`` that ``theta`` does not hold takes (None: unknown)."""
@@ -210,6 +223,11 @@ class Model(eqx.Module):
             if su.shape != (self.n_free,):
                 raise ParameterError(f"the start's free DOFs have shape {su.shape}, expected ({self.n_free},)")
         return _solve(self, th, sth, su, jnp.asarray(start is not None), jnp.asarray(bool(fresh and start is not None)))
+
+    def equilibrium_at(self, theta: Mapping, u):
+        """The known equilibrium free DOFs ``u`` at ``theta``, differentiable in ``theta`` by the
+        implicit tangent (no new solve): what any function of the equilibrium is built on."""
+        return at_equilibrium(self.problem(self.complete(theta)), u, self.opts)
 
     def metrics_at(self, theta: Mapping, u) -> dict:
         """Measures of the known equilibrium ``u`` at ``theta``, differentiable in ``theta`` by the

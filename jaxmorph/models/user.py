@@ -23,6 +23,9 @@ Model file (paths relative to the file; every key is checked, an error names the
     facets = "bottom"                 # or point = [x, y, z] (the nearest node)
     components = [2]                  # fixed displacement components (default all)
     value = 0.0
+    [[symmetry]]                      # planes the mesh is cut along by symmetry (shape targets of
+    origin = [0.0, 0.0, 0.0]          # the whole organ are compared with the mirrored surface)
+    normal = [0.0, 1.0, 0.0]
 
 Measures: ``volume_ratio`` (deformed over reference volume) and ``volume_ratio_<region>``.
 """
@@ -60,14 +63,18 @@ class UserModel(RegionalSolid):
         return "all"
 
     @property
-    def surface_nodes(self) -> np.ndarray:
+    def surface_facets(self):
+        """The ``outer`` facet set if the mesh has one, else every boundary facet."""
         m = self.setup.mesh
-        name = "outer" if "outer" in m.facets else None
-        if name is not None:
-            return m.facet_nodes(name)
+        if "outer" in m.facets:
+            return m.facet_set("outer"), m.facet_type
         from jaxmorph.mesh import boundary_facets
 
-        return np.unique(boundary_facets(m))
+        return boundary_facets(m.cells, m.cell_type)[0], m.facet_type
+
+    @property
+    def symmetry_planes(self) -> tuple:
+        return self.setup.symmetry_planes
 
     def measures(self, theta, u) -> dict:
         s = self.setup
@@ -107,6 +114,20 @@ def _frames(mesh, frames: Mapping | None, xq):
     raise ParameterError(f"frames.kind must be 'cartesian' or 'cylindrical', got {kind!r}")
 
 
+def _plane(dim: int, i: int, spec: Mapping):
+    spec = dict(spec)
+    bad = sorted(set(spec) - {"origin", "normal"})
+    if bad or "normal" not in spec:
+        raise ParameterError(f"symmetry[{i}]: give normal = [...] and optionally origin = [...] (unknown keys {bad})")
+    o = np.asarray(spec.get("origin", [0.0] * dim), dtype=float)
+    n = np.asarray(spec["normal"], dtype=float)
+    if o.shape != (dim,) or n.shape != (dim,) or not (np.all(np.isfinite(o)) and np.all(np.isfinite(n))) \
+            or np.linalg.norm(n) == 0:
+        raise ParameterError(f"symmetry[{i}]: origin and normal must be {dim} finite numbers (normal not 0), "
+                             f"got {spec!r}")
+    return tuple(o.tolist()), tuple((n / np.linalg.norm(n)).tolist())
+
+
 def _bc(mesh, i: int, spec: Mapping):
     spec = dict(spec)
     where = [k for k in ("facets", "point") if k in spec]
@@ -141,7 +162,7 @@ _REGION_KEYS = ("growth", "E", "nu")
 def from_mesh(mesh: Mesh | str | Path, material: Mapping | None = None, regions: Mapping | None = None,
               groups: Mapping[str, Sequence[str]] | None = None, frames: Mapping | None = None,
               bcs: Sequence[Mapping] = (), opts: NewtonOptions = NewtonOptions(),
-              policy: Continuation = Continuation()) -> UserModel:
+              policy: Continuation = Continuation(), symmetry: Sequence[Mapping] = ()) -> UserModel:
     """A Model of a tagged mesh (a :class:`~jaxmorph.mesh.Mesh` or a mesh file).
 
     Args:
@@ -150,6 +171,8 @@ def from_mesh(mesh: Mesh | str | Path, material: Mapping | None = None, regions:
         groups: group → region names (each region and ``all`` are groups already).
         frames: ``{kind: cartesian | cylindrical, axis, origin}``.
         bcs: ``{facets | point, components, value}`` Dirichlet conditions.
+        symmetry: ``{origin, normal}`` planes the mesh is cut along by symmetry (a shape target
+            of the whole organ is compared with the surface mirrored across them).
     """
     mesh = read_mesh(mesh) if isinstance(mesh, (str, Path)) else mesh
     mat = dict(material or {})
@@ -181,11 +204,13 @@ def from_mesh(mesh: Mesh | str | Path, material: Mapping | None = None, regions:
             values |= {f"{r}:{q}": v for q, v in zip(("lR", "lh", "lz"), g)}
         values |= {f"{r}:{q}": v for q, v in spec.items()}
     region_cells = {r: device_array(np.asarray(mesh.region(r))) for r in mesh.regions}
+    planes = tuple(_plane(mesh.dim, i, p) for i, p in enumerate(symmetry))
     setup = regional_setup(mesh, base, lambda E_, nu_: material_law(E_, nu_, law),
                            {"all": tuple(mesh.regions), **{g: tuple(rs) for g, rs in (groups or {}).items()}},
                            {q: ("all",) for q in ("lR", "lh", "lz", "E", "nu")},
                            dim=mesh.dim, dNdX=device_array(vgeo.dNdX), wdet=device_array(vgeo.wdet),
-                           cells_dev=device_array(mesh.cells), ref_volume=ref, region_cells=region_cells)
+                           cells_dev=device_array(mesh.cells), ref_volume=ref, region_cells=region_cells,
+                           symmetry_planes=planes)
     model = UserModel(values={k: np.float64(0.0) for k in ("all:lR",)}, setup=setup, opts=opts, policy=policy)
     # values through complete(): each name and value checked against the model's domains
     full = model.complete({k: v for k, v in values.items()})
@@ -203,7 +228,7 @@ def load_model_file(path) -> UserModel:
         raise ParameterError(f"model file {p}: not a text file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"model file {p}: {exc}") from None
-    known = ("mesh", "material", "groups", "regions", "frames", "bc")
+    known = ("mesh", "material", "groups", "regions", "frames", "bc", "symmetry")
     bad = sorted(set(spec) - set(known))
     if bad:
         raise ParameterError(f"model file {p}: unknown tables {bad}; known: {', '.join(known)}")
@@ -215,6 +240,6 @@ def load_model_file(path) -> UserModel:
     mfile = referenced_file(p, f, "mesh.file", prefix=f"model file {p}")  # inside the model file's folder, a regular file
     try:
         return from_mesh(mfile, spec.get("material"), spec.get("regions"), spec.get("groups"), spec.get("frames"),
-                         spec.get("bc", []))
+                         spec.get("bc", []), symmetry=spec.get("symmetry", []))
     except JaxmorphError as exc:
         raise type(exc)(f"model file {p}: {exc}") from None

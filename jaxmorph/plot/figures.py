@@ -18,7 +18,8 @@ import numpy as np
 
 from jaxmorph.mesh.topology import boundary_facets, cell_facets
 
-__all__ = ["plot_section", "plot_sections", "plot_tube", "rigid_align", "sensitivity_heatmap", "stress_norm"]
+__all__ = ["plot_section", "plot_sections", "plot_tube", "rigid_align", "sensitivity_heatmap", "shape_fit_figure",
+           "stress_norm"]
 
 #: tri6 (and tri6 facet) split into 4 straight triangles, for drawing curved quadratic cells
 _TRI6_SPLIT = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
@@ -243,4 +244,33 @@ def sensitivity_heatmap(sens: dict, path) -> Path:
             ax.text(j, i, "n/a" if not np.isfinite(S[i, j]) else f"{S[i, j]:.2f}", ha="center", va="center", fontsize=8)
     ax.set_title(f"∂ log metric / ∂ log λ  ({sens.get('scenario', '')})", fontsize=9)
     fig.colorbar(im, ax=ax, shrink=0.8)
+    return _save(fig, path)
+
+
+def shape_fit_figure(surface_points, target_points, model_distance, target_distance, path, units: str = "",
+                     title: str = "") -> Path:
+    """Target and fitted surface coloured by distance, in two projections (x–z and x–y; 2D: x–y).
+
+    ``surface_points`` (V, d) with ``model_distance`` (V,) (to the target), ``target_points``
+    (M, d) with ``target_distance`` (M,) (to the model), both in the model's frame."""
+    m = _mpl()
+    S, T = np.asarray(surface_points, float), np.asarray(target_points, float)
+    ds, dt = np.asarray(model_distance, float), np.asarray(target_distance, float)
+    d = S.shape[1]
+    views = [(0, 2), (0, 1)] if d == 3 else [(0, 1)]
+    vmax = float(np.percentile(np.concatenate([ds, dt]), 99)) or 1.0
+    fig = m["Figure"](figsize=(5.2 * len(views), 4.6 * 2 / len(views) + 0.6))
+    k = 0
+    for row, (P, v, what) in enumerate(((T, dt, "target → model"), (S, ds, "fitted surface → target"))):
+        for a, b in views:
+            k += 1
+            ax = fig.add_subplot(2, len(views), k)
+            sc = ax.scatter(P[:, a], P[:, b], c=v, s=2, cmap="viridis", vmin=0.0, vmax=vmax, linewidths=0)
+            ax.set_aspect("equal")
+            ax.set_xlabel("xyz"[a] + (f" ({units})" if units else ""))
+            ax.set_ylabel("xyz"[b] + (f" ({units})" if units else ""))
+            ax.set_title(f"{what}: distance", fontsize=9)
+    fig.colorbar(sc, ax=fig.axes, shrink=0.8, label=f"distance ({units})" if units else "distance")
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, path)

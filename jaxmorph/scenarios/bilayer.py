@@ -33,9 +33,15 @@ class Bilayer2D(RegionalSolid):
         return "lower"
 
     @property
-    def surface_nodes(self) -> np.ndarray:
+    def surface_facets(self):
+        """The strip's free edges (top, bottom and right)."""
         m = self.setup.mesh
-        return np.unique(np.concatenate([m.facet_nodes(s) for s in ("top", "bottom", "right")]))
+        return np.concatenate([m.facet_set(s) for s in ("top", "bottom", "right")]), m.facet_type
+
+    @property
+    def symmetry_planes(self) -> tuple:
+        """The left edge x = 0 (held by symmetry): the strip is one half of a symmetric one."""
+        return (((0.0, 0.0), (1.0, 0.0)),)
 
     def measures(self, theta, u) -> dict:
         import jax.numpy as jnp

@@ -88,9 +88,14 @@ class Stomach3D(RegionalSolid):
         return "left"
 
     @property
-    def surface_nodes(self) -> np.ndarray:
-        """Nodes of the outer (serosal) surface: what an imaged outline would show."""
-        return self.setup.mesh.facet_nodes("outer")
+    def surface_facets(self):
+        """The outer (serosal) surface's facets: what an imaged outline would show."""
+        return self.setup.mesh.facet_set("outer"), self.setup.mesh.facet_type
+
+    @property
+    def symmetry_planes(self) -> tuple:
+        """The cut faces' plane y = 0 (the half tube's symmetry plane)."""
+        return (((0.0, 0.0, 0.0), (0.0, 1.0, 0.0)),)
 
     def measures(self, theta, u) -> dict:
         x = self.deformed(theta, u)
