@@ -193,6 +193,34 @@ def main():
             ["target and distance", "points", "fitted (λR, λh, λz)", "error %", "converged", "stop", "solves",
              "seconds", "RMS target → model", "fitted rotation (applied 4°)", "load"], rows) + note + "\n\n"
             + env_line(d))
+    d = load("field.json")
+    if d:
+        blocks = []
+        if d.get("gradient"):
+            rows = [[r["field"], r["P"], r["gradient_s_median"], r["warm_solve_s_median"], r["ratio"],
+                     f"{r['load']:.1f}"] for r in d["gradient"]]
+            blocks.append("Adjoint gradient of a shape misfit (4,000 points) at a known equilibrium, against the warm "
+                          "solve before it (medians of 5):\n\n" + table(
+                              ["field", "P", "gradient s", "warm solve s", "gradient / solve", "load"], rows))
+        if d.get("smooth"):
+            rows = [[r["field"], r["rms_error"], r["max_error"], f"{r['within_3_std']}/{r['P']}",
+                     "yes" if r["converged"] else "NO", r["solves"], r["seconds"], r["alpha"], r["sigma_estimated"],
+                     r["informed"], f"{r['load']:.1f}"] for r in d["smooth"]]
+            blocks.append(f"A smooth axial λz profile (1.1 + 0.125 cos πs) on the left wall, target made on the "
+                          f"{d['target_resolution']} mesh, fitted on the {d['resolution']} one (errors against the "
+                          f"profile's band means, or at the cell centroids):\n\n" + table(
+                              ["field", "RMS error", "max error", "within 3 std", "converged", "solves", "seconds",
+                               "weight α", "σ estimated (µm)", "informed directions", "load"], rows))
+        b = d.get("bands")
+        if b:
+            rows = [[i, t, f, e, z] for i, (t, f, e, z) in enumerate(zip(b["true"], b["fitted"], b["error"],
+                                                                        b["z_scores"]))]
+            blocks.append(f"A piecewise-constant 8-band λz made on the {d['target_resolution']} mesh: RMS error "
+                          f"{b['rms_error']:.4f}, {b['outside_3_std']} band(s) outside 3 std, {b['solves']} solves, "
+                          f"{b['seconds']:.0f} s, σ estimated {b['sigma_estimated']:.3g} µm:\n\n"
+                          + table(["band", "true", "fitted", "error", "error / std"], rows))
+        parts.append("### Growth fields (coarse 3D stomach, left:lz; `bench_field.py`)\n\n" + "\n\n".join(blocks)
+                     + "\n\n" + env_line(d))
     d = load("stomach.json")
     if d and "convergence" in d:
         c = d["convergence"]

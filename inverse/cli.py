@@ -103,6 +103,15 @@ def cmd_fit(args) -> int:  # noqa: C901
     dim = {"stomach3d": 3, "bilayer2d": 2, "stomach2d": 2}.get(str(args.model))
     kind, target, note = load_target(Path(args.target), dim=dim, voxel_size=args.voxel_size)
     out = _check_out(args)
+    if getattr(args, "field", None):
+        if args.align != "none" or args.volume_conserving or args.bounds or args.method != "gauss-newton" \
+                or args.starts != 1:
+            raise ParameterError("fit --field: --align, --volume-conserving, --bounds, --method and --starts do "
+                                 "not apply to a growth-field fit (L-BFGS-B with a smoothness prior)")
+        model = _model(args)
+        from jaxmorph.inverse.field_cli import fit_field_command
+
+        return fit_field_command(args, model, kind, target, note, out, _assignments(args.start, "--start"))
     model = _model(args)
     names = check_known(model, parse_names(args.params)) if args.params else default_params(model)
     start = {model.canonical(k): v for k, v in _assignments(args.start, "--start").items()}
@@ -161,7 +170,9 @@ def cmd_fit(args) -> int:  # noqa: C901
                environment=environment())
     atomic_write_json(out / "fit.json", rep)
     if fields is not None:
-        _write_shape_outputs(out, fields, rep, units=getattr(model.setup, "mesh", None) and model.setup.mesh.units)
+        from jaxmorph.inverse.shape_report import write_shape_outputs
+
+        write_shape_outputs(out, fields, rep, units=getattr(model.setup, "mesh", None) and model.setup.mesh.units)
 
     b, idf = rep["best"], rep["identifiability"]
     steps = len(b["loss_history"]) - 1
@@ -231,37 +242,6 @@ def cmd_fit(args) -> int:  # noqa: C901
     print(f"[fit] NOT CONVERGED: stopped on {b['stop']!r} after {steps} step(s): {hint}; the values above "
           f"are the best iterate, not a converged fit")
     return 1
-
-
-def _write_shape_outputs(out: Path, fields: dict, rep: dict, units: str | None = None) -> None:
-    """``fitted_surface.vtu`` (the model's outer surface at the fit, point field
-    ``distance_to_target``), ``target.vtu`` (the target in the model's frame, ``distance_to_model``)
-    and ``shape_fit.png`` (both coloured by distance; skipped without matplotlib)."""
-    import meshio
-
-    from jaxmorph.io.vtu import write_meshio
-
-    pts = np.asarray(fields["surface_points"], float)
-    d = pts.shape[1]
-    ctype = "triangle" if d == 3 else "line"
-    P = pts if d == 3 else np.pad(pts, ((0, 0), (0, 1)))
-    write_meshio(out / "fitted_surface.vtu",
-                 meshio.Mesh(P, [(ctype, np.asarray(fields["surface_cells"]))],
-                             point_data={"distance_to_target": np.asarray(fields["model_to_target"])}))
-    T = np.asarray(fields["target_in_model_frame"], float)
-    TP = T if d == 3 else np.pad(T, ((0, 0), (0, 1)))
-    write_meshio(out / "target.vtu", meshio.Mesh(TP, [("vertex", np.arange(len(T))[:, None])],
-                                                 point_data={"distance_to_model": np.asarray(fields["target_to_model"])}))
-    try:
-        from jaxmorph.plot.figures import shape_fit_figure
-
-        sh = rep["shape"]
-        shape_fit_figure(pts, T, fields["model_to_target"], fields["target_to_model"], out / "shape_fit.png",
-                         units=units or "", title=f"shape fit ({sh['distance']}, pose {sh['align']}): RMS target → "
-                                                  f"model {sh['target_to_model']['rms']:.3g}")
-        print(f"[fit] figure {out / 'shape_fit.png'}")
-    except ImportError as exc:  # matplotlib is an optional extra
-        print(f"[fit] no figure ({exc})")
 
 
 def cmd_sensitivity(args) -> int:
@@ -417,6 +397,13 @@ def register(sub) -> None:
                    help="shape targets: cuts per edge of each quadratic surface facet (default 4: 16 flat triangles)")
     f.add_argument("--voxel-size", type=_voxel_size, default=None, metavar="S|Z,Y,X",
                    help="mask targets (.npy / .tif): voxel size in the model's length unit")
+    f.add_argument("--field", default=None, metavar="NAMES",
+                   help="fit growth components as fields, e.g. left:lz (comma-separated); --params then names "
+                        "scalars fitted jointly (default none)")
+    f.add_argument("--bands", default="8", metavar="N|cells|nodal",
+                   help="--field: N bands along the group's long axis (default 8), one value per cell, or nodal (P1)")
+    f.add_argument("--smooth", type=number_in(0, 1e15), default=None, metavar="W",
+                   help="--field: the smoothness weight (default: chosen by the evidence, the marginal likelihood)")
     common(f)
     f.set_defaults(func=cmd_fit)
     s = sub.add_parser("sensitivity", help="normalised sensitivities d log metric / d log parameter")

@@ -142,8 +142,19 @@ def _split_programs(model, params: ParameterVector, residual_fn):
 
     @eqx.filter_jit
     def GJ(x, e, dX):
-        cols = jax.vmap(lambda d: jax.jvp(lambda xx: residual_fn.from_features(xx, e), (x,), (d,))[1],
-                        in_axes=-1, out_axes=-1)(dX)
+        # forward tangents of the target's part, 32 columns at a time (memory bounded for many
+        # parameters: a field of one value per cell)
+        P = dX.shape[-1]
+        nb = -(-P // 32)
+        D = jnp.pad(dX, [(0, 0)] * (dX.ndim - 1) + [(0, nb * 32 - P)])
+        D = jnp.moveaxis(D.reshape(D.shape[:-1] + (nb, 32)), -2, 0)
+
+        def block(d):
+            return jax.vmap(lambda c: jax.jvp(lambda xx: residual_fn.from_features(xx, e), (x,), (c,))[1],
+                            in_axes=-1, out_axes=-1)(d)
+
+        cols = jnp.moveaxis(jax.lax.map(block, D), 0, -2)
+        cols = cols.reshape(cols.shape[:-2] + (nb * 32,))[..., :P]
         if e.shape[0] == 0:
             return cols
         return jnp.concatenate([cols, jax.jacfwd(lambda ee: residual_fn.from_features(x, ee))(e)], axis=1)
@@ -158,9 +169,13 @@ def _split_programs(model, params: ParameterVector, residual_fn):
         z = jnp.asarray(z)
         return GJ(F(model, z[:n], u), z[n:], FJ(model, z[:n], u))
 
+    # the gradient by one adjoint: reverse mode through both parts (its cost does not grow with the
+    # number of parameters); one program per target
+    VG = eqx.filter_jit(jax.value_and_grad(lambda z, u: 0.5 * jnp.sum(
+        residual_fn.from_features(F(model, z[:n], u), z[n:]) ** 2)))
+
     def vg(z, u):
-        res, J = r(z, u), jac(z, u)
-        return 0.5 * jnp.sum(res ** 2), J.T @ res
+        return VG(jnp.asarray(z), u)
 
     def jac_extra(e, z, u):
         z = jnp.asarray(z)

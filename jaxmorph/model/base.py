@@ -85,6 +85,11 @@ class Model(eqx.Module):
         """How many values a per-cell array of ``name`` holds (None: scalars only)."""
         return None
 
+    def point_size(self, name: str) -> int | None:
+        """Quadrature points per cell where ``name`` may be given per point, as an array
+        (:meth:`field_size`, Q) (None: per cell at most)."""
+        return None
+
     @property
     def default_group(self) -> str | None:
         """The group a bare quantity (``lz``) refers to, e.g. ``left`` (None: no short names)."""
@@ -168,8 +173,10 @@ class Model(eqx.Module):
             traced = is_traced(v)
             a = jnp.asarray(v, jnp.float64) if traced or isinstance(v, jax.Array) else np.asarray(v, np.float64)
             n = self.field_size(name)
-            if a.shape not in ((),) + (((n,),) if n else ()):
-                want = "a scalar" + (f" or one value per cell of its group ({n},)" if n else "")
+            Q = self.point_size(name) if n else None
+            if a.shape not in ((),) + (((n,),) if n else ()) + (((n, Q),) if Q else ()):
+                want = "a scalar" + (f" or one value per cell of its group ({n},)" if n else "") + (
+                    f" or one per quadrature point ({n}, {Q})" if Q else "")
                 raise ParameterError(f"parameter {name}: expected {want}, got shape {a.shape}")
             if not traced:
                 check_value(name, self.quantity(name), np.asarray(a))

@@ -87,7 +87,7 @@ class RegionalSolid(Model):
     def _implied(self, name: str, theta: Mapping):
         g, q = split_name(name)
         v = np.asarray(self.cell_values(theta)[q])[self.setup.cells[g]]
-        return np.float64(v[0]) if np.all(v == v[0]) else v
+        return np.float64(v.flat[0]) if np.all(v == v.flat[0]) else v
 
     @property
     def mesh(self):
@@ -115,15 +115,24 @@ class RegionalSolid(Model):
         memo[key] = plan
         return plan
 
+    def point_size(self, name: str) -> int | None:
+        """Growth stretches may be given per quadrature point: (cells of the group, Q)."""
+        return int(self.setup.base.wdet.shape[1]) if split_name(name)[1] in STRETCHES else None
+
     def cell_values(self, theta: Mapping) -> dict:
-        """quantity → per-cell values (E,) of a complete ``theta`` (numpy where concrete)."""
+        """quantity → per-cell values (E,) of a complete ``theta`` (numpy where concrete); a
+        stretch given per quadrature point anywhere makes its quantity's values (E, Q)."""
         E = self.setup.mesh.n_cells
         xp = array_module(*theta.values())
         out = {}
         for q, entries in self._plan(tuple(theta)).items():
-            v = xp.full(E, _UNCOVERED.get(q, np.nan))
+            per_point = any(np.ndim(theta[name]) == 2 for name, _ in entries)
+            shape = (E, int(self.setup.base.wdet.shape[1])) if per_point else (E,)
+            v = xp.full(shape, _UNCOVERED.get(q, np.nan))
             for name, cells in entries:
                 val = theta[name]
+                if per_point and np.ndim(val) == 1:
+                    val = val[:, None]  # one value per cell, on each of its points
                 if xp is jnp:
                     v = v.at[cells].set(val)
                 else:
@@ -137,8 +146,8 @@ class RegionalSolid(Model):
         base = self.setup.base
         xp = jnp if is_traced(*th.values()) else np
         E, Q = base.wdet.shape
-        lam = xp.stack([v[q] for q in STRETCHES], axis=-1)
-        lam = xp.broadcast_to(lam[:, None, :], (E, Q, 3))
+        lam = xp.stack([xp.broadcast_to(v[q][:, None] if v[q].ndim == 1 else v[q], (E, Q)) for q in STRETCHES],
+                       axis=-1)
         mat = self.setup.law(v["E"], v["nu"])
         return base.with_material(mat).with_stretches(lam if xp is jnp else device_array(np.ascontiguousarray(lam)))
 
