@@ -1,9 +1,10 @@
 """Fitting growth fields (:mod:`jaxmorph.inverse.field`): where the tissue grows, not three numbers.
 
 The misfit ½‖r‖² (metric, width or shape residuals, scaled by their σ) plus the smoothness
-½ α ‖D log c‖² is minimised by projected L-BFGS in log c within bounds, steps capped at 0.1 in
-log λ, with adjoint gradients — their cost does not grow with the number of coefficients — and
-every forward solve warm-started from the last accepted iterate. The weight α is chosen on a path of decreasing weights (each fit warm-started
+½ α ‖D log c‖² is minimised in log c, every forward solve warm-started from the last accepted
+iterate: up to :data:`GN_MAX` coefficients by Levenberg–Marquardt on the residual with the rows
+√α D log c appended, above by projected L-BFGS within bounds, steps capped at 0.1 in log λ, with
+adjoint gradients (their cost does not grow with the number of coefficients). The weight α is chosen on a path of decreasing weights (each fit warm-started
 from the last): by the discrepancy principle (χ² = ‖r‖² reaches the number of data, within two of
 its standard deviations) when the residuals carry a measurement error (``sigma_given``), else at
 the corner of the L-curve (log misfit against log roughness); ``smooth`` fixes it.
