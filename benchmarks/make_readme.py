@@ -217,7 +217,9 @@ def main():
                                                                         b["z_scores"]))]
             blocks.append(f"A piecewise-constant 8-band λz made on the {d['target_resolution']} mesh: RMS error "
                           f"{b['rms_error']:.4f}, {b['outside_3_std']} band(s) outside 3 std, {b['solves']} solves, "
-                          f"{b['seconds']:.0f} s, σ estimated {b['sigma_estimated']:.3g} µm:\n\n"
+                          f"{b['seconds']:.0f} s, σ estimated {b['sigma_estimated']:.3g} µm. The Laplace stds know "
+                          f"only the noise σ estimated from the residual; the mesh difference between target and "
+                          f"model is a correlated error they do not include (issue 25 is open on this):\n\n"
                           + table(["band", "true", "fitted", "error", "error / std"], rows))
         parts.append("### Growth fields (coarse 3D stomach, left:lz; `bench_field.py`)\n\n" + "\n\n".join(blocks)
                      + "\n\n" + env_line(d))
