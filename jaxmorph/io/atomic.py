@@ -126,19 +126,21 @@ def atomic_path(path, suffix: str | None = None):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _clean_once(path.parent, path.name)
-    while True:
-        tmp = path.parent / temporary_name(path.name)
-        try:
-            fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)  # the umask applies
-        except FileExistsError:  # pragma: no cover - 32 random bits
-            continue
-        os.close(fd)
-        break
-    tmp = str(tmp)
+    tmp = None
     try:
+        # created inside the try, its name known before it exists: a signal (KeyboardInterrupt,
+        # Terminated) arriving at any point after the file is created removes it
+        while True:
+            tmp = str(path.parent / temporary_name(path.name))
+            try:
+                fd = os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666)  # the umask applies
+            except FileExistsError:  # pragma: no cover - 32 random bits
+                continue
+            os.close(fd)
+            break
         yield tmp
         os.replace(tmp, path)
     except BaseException:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph.elements import get_element
+from jaxmorph.mesh.surface import triangle_lattice as _lattice
 from jaxmorph.mesh.tritri import triangle_intersections
 
 __all__ = ["p2_to_linear", "IntersectionReport", "SelfIntersectionWarning", "surfaces_self_intersection",
@@ -41,20 +42,6 @@ _SUB2 = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])
 # ----------------------------------------------------------------------------------------------
 # P2 surface -> linear triangles
 # ----------------------------------------------------------------------------------------------
-def _lattice(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Lattice points (i, j), i + j ≤ n, of the reference triangle ((n+1)(n+2)/2, 2) and its n²
-    sub-triangles in local lattice indices (n², 3), oriented like the cell."""
-    ij = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
-    index = {p: k for k, p in enumerate(ij)}
-    tris = []
-    for j in range(n):
-        for i in range(n - j):
-            tris.append((index[i, j], index[i + 1, j], index[i, j + 1]))
-            if i + j < n - 1:
-                tris.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
-    return np.array(ij, dtype=np.int64), np.array(tris, dtype=np.int64)
-
-
 def p2_to_linear(points, cells6, subdivide: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Linear triangles approximating a P2 triangle surface.
 

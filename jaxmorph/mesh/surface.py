@@ -19,10 +19,24 @@ from jaxtyping import Array, Float, Int
 from jaxmorph.elements.reference import ELEMENTS
 from jaxmorph.errors import MeshError
 
-__all__ = ["SurfaceMap", "subdivision", "surface_map", "simplex_measures"]
+__all__ = ["SurfaceMap", "subdivision", "surface_map", "simplex_measures", "triangle_lattice"]
 
 #: sub-divisions per facet edge of a quadratic facet (16 sub-triangles); linear facets are flat
 DEFAULT_SUBDIVISION = 4
+
+
+def triangle_lattice(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice points (i, j), i + j ≤ n, of the reference triangle ((n+1)(n+2)/2, 2) and its n²
+    sub-triangles in local lattice indices (n², 3), oriented like the cell."""
+    ij = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
+    index = {p: k for k, p in enumerate(ij)}
+    tris = []
+    for j in range(n):
+        for i in range(n - j):
+            tris.append((index[i, j], index[i + 1, j], index[i, j + 1]))
+            if i + j < n - 1:
+                tris.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
+    return np.array(ij, dtype=np.int64), np.array(tris, dtype=np.int64)
 
 
 @functools.lru_cache(maxsize=None)
@@ -40,20 +54,8 @@ def subdivision(facet_type: str, k: int) -> tuple[np.ndarray, np.ndarray]:
         xi = np.linspace(0.0, 1.0, k + 1)[:, None]
         local = np.stack([np.arange(k), np.arange(1, k + 1)], axis=1)
     else:
-        index = {}
-        pts = []
-        for j in range(k + 1):
-            for i in range(k + 1 - j):
-                index[i, j] = len(pts)
-                pts.append((i / k, j / k))
-        xi = np.asarray(pts)
-        tris = []
-        for j in range(k):
-            for i in range(k - j):
-                tris.append((index[i, j], index[i + 1, j], index[i, j + 1]))
-                if i + j < k - 1:
-                    tris.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
-        local = np.asarray(tris)
+        ij, local = triangle_lattice(k)
+        xi = ij / k
     W = el.N(xi)
     W[np.abs(W) < 1e-15] = 0.0
     W.flags.writeable = False
