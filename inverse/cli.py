@@ -102,6 +102,8 @@ def cmd_fit(args) -> int:  # noqa: C901
     # the target is read and checked before the (slow) model is built
     dim = {"stomach3d": 3, "bilayer2d": 2, "stomach2d": 2}.get(str(args.model))
     kind, target, note = load_target(Path(args.target), dim=dim, voxel_size=args.voxel_size)
+    if not getattr(args, "field", None) and (args.bands != "8" or args.smooth is not None):
+        raise ParameterError("fit: --bands and --smooth belong to a growth-field fit (--field NAME)")
     out = _check_out(args)
     if getattr(args, "field", None):
         if args.align != "none" or args.volume_conserving or args.bounds or args.method != "gauss-newton" \

@@ -176,6 +176,9 @@ REFUSED = [
     (FIT + ["--voxel-size", "1,2"], ["--voxel-size", "'1,2'"]),
     (FIT + ["--subdivision", "0"], ["--subdivision"]),
     (FIT + ["--mirror", "both"], ["--mirror", "both"]),
+    (FIT + ["--bands", "cells"], ["--bands", "--field"]),
+    (FIT + ["--smooth", "10"], ["--smooth", "--field"]),
+    (FIT + ["--smooth", "-1"], ["--smooth", "'-1'"]),
     # sweep
     (SWEEP + ["--grid", "lr=1:2"], ["grid axis", "'lr=1:2'", "START:STOP:N"]),
     (SWEEP + ["--grid", "foo=1:2:3"], ["unknown parameter", "'foo'"]),

@@ -224,7 +224,7 @@ def _fit_args(tmp_path, target, **kw):
     a = dict(target=str(target), params="lower:lR,lh", method="gauss-newton", starts=1, max_steps=40, lr=0.02,
              volume_conserving=False, bounds=None, model="bilayer2d", resolution=None, scenario=None, set=[],
              start=[], out=str(tmp_path / "o"), distance="surface", align="none", sigma=None, mirror="auto",
-             subdivision=None, voxel_size=None)
+             subdivision=None, voxel_size=None, field=None, bands="8", smooth=None)
     a.update(kw)
     return Namespace(**a)
 
