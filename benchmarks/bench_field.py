@@ -124,8 +124,7 @@ def main():
                 err = np.asarray(r["values"]) - means
                 sd = np.asarray(r["std"])
             else:
-                s_c = (f.centroids @ f.axis - f.s_edges[0] if f.axis is not None else None)
-                a = growth_field(model, "left:lz", "bands", 1)
+                a = growth_field(model, "left:lz", "bands", 1)  # the axis and the group's extent
                 s_c = (f.centroids @ a.axis - a.s_edges[0]) / (a.s_edges[-1] - a.s_edges[0])
                 err = np.asarray(r["values"]) - profile(s_c)
                 sd = np.asarray(r["std"])
